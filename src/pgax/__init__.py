@@ -1,0 +1,18 @@
+"""pgax: policy-gradient and actor-critic reinforcement learning on JAX.
+
+Layers (arrows point down only): `pgax.core` holds the lecture's mathematics as small pure
+functions; `pgax.mdp` computes exact objectives and exact policy gradients of tabular MDPs,
+the ground truth every estimator is tested against.
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from pgax import core, errors, mdp
+from pgax.errors import CheckpointError, ConfigError
+
+try:
+    __version__ = version("pgax")
+except PackageNotFoundError:  # running from a source tree that was never installed
+    __version__ = "0.0.0+unknown"
+
+__all__ = ["CheckpointError", "ConfigError", "__version__", "core", "errors", "mdp"]

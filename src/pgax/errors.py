@@ -1,0 +1,24 @@
+"""Errors a user can cause, each carrying one sentence that names the field and what is allowed.
+
+The CLI prints the sentence and exits with status 2; library callers can catch the class.
+"""
+
+from __future__ import annotations
+
+
+class PgaxError(Exception):
+    """Base class of every error pgax raises on purpose."""
+
+
+class ConfigError(PgaxError, ValueError):
+    """A bad input: a malformed MDP or policy, a wrong shape, an invalid hyper-parameter."""
+
+
+class CheckpointError(PgaxError):
+    """A checkpoint that is missing, corrupt, or was written by something other than pgax."""
+
+
+def require(condition: bool, message: str) -> None:
+    """Raise `ConfigError(message)` unless `condition` holds."""
+    if not condition:
+        raise ConfigError(message)
