@@ -97,9 +97,10 @@ def vtrace(
         ρ_t = min(ρ̄, π/μ),   c_i = λ_i · min(c̄, π/μ)        (Remark 1 for λ),
 
     computed by the recursion v_s − V(x_s) = δ_s + γ_s c_s (v_{s+1} − V(x_{s+1})). The
-    policy-gradient advantage is ρ^{pg}_s (r_s + γ_s v_{s+1} − V(x_s)), with ρ^{pg}_s =
-    min(ρ̄_pg, π/μ) (ρ̄_pg defaults to ρ̄). At the end of the data and at a truncation v_{s+1}
-    is replaced by V(x_{s+1}). On-policy with c̄ ≥ 1 and λ = 1, v_s is the n-step return to the
+    policy-gradient advantage is ρ^{pg}_s (r_s + γ_s q_{s+1} − V(x_s)), with ρ^{pg}_s =
+    min(ρ̄_pg, π/μ) (ρ̄_pg defaults to ρ̄) and q_{s+1} = λ_s v_{s+1} + (1 − λ_s) V(x_{s+1})
+    (the paper's v_{s+1} when λ = 1). At the end of the data and at a truncation q_{s+1} is
+    V(x_{s+1}). On-policy with c̄ ≥ 1 and λ = 1, v_s is the n-step return to the
     end of the data. Targets carry no gradient (they are regression targets).
     """
     time_major("rewards", rewards)
@@ -133,7 +134,9 @@ def vtrace(
     _, errors = jax.lax.scan(step, init, (deltas, discounts, c, cont), reverse=True)
     targets = values + errors
     targets_next = jnp.concatenate([targets[1:], targets[-1:]], axis=0)
-    targets_next = jnp.where(cont > 0, targets_next, next_values)
+    # With λ < 1 the bootstrap mixes v_{s+1} and V(x_{s+1}) as the λ-return does, so that
+    # λ = 0 gives the one-step advantage ρ^{pg}_s (r_s + γ_s V(x_{s+1}) − V(x_s)), as in rlax.
+    targets_next = lam * cont * targets_next + (1.0 - lam * cont) * next_values
     pg_rho = jnp.minimum(clip_pg_rho, ratios)
     pg_advantages = pg_rho * (rewards + discounts * targets_next - values)
     return VTraceOutput(targets=targets, errors=errors, pg_advantages=pg_advantages)

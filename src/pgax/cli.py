@@ -1,0 +1,196 @@
+"""The `pgax` command line.
+
+    pgax solve short-corridor [--steps N] [--learning-rate A] [--out DIR]
+
+Errors a user can cause print one sentence and exit with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Literal
+
+import tyro
+
+from pgax.errors import ConfigError, PgaxError
+
+
+@dataclasses.dataclass(frozen=True)
+class Solve:
+    """Solve a lecture problem exactly: gradient ascent on the exact objective with the exact
+    policy gradient (pgax.mdp), checked against the closed-form optimum."""
+
+    problem: Literal["short-corridor"] = "short-corridor"
+    """which problem to solve (S&B Example 13.1, the short corridor with switched actions)"""
+    steps: int = 400
+    """gradient-ascent steps on θ"""
+    learning_rate: float = 0.1
+    """Adam step size for the ascent"""
+    initial_right_probability: float = 0.05
+    """π(right) at the start; 0.05 is the book's ε-greedy-left policy"""
+    out: Path | None = Path("runs/short-corridor")
+    """directory for summary.json and value_curve.png (none written when omitted)"""
+
+    def __post_init__(self):
+        if self.steps < 1:
+            raise ConfigError(f"--steps is {self.steps}; it must be an integer >= 1.")
+        if not self.learning_rate > 0:
+            raise ConfigError(
+                f"--learning-rate is {self.learning_rate}; it must be a positive number."
+            )
+        if not 0.0 < self.initial_right_probability < 1.0:
+            raise ConfigError(
+                f"--initial-right-probability is {self.initial_right_probability}; it must be "
+                "strictly between 0 and 1."
+            )
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write `data` to `path` through a temporary file and a rename, so a reader never sees
+    half a file and an existing file survives a failed write."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            stream.write(data)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def run_solve(config: Solve) -> dict:
+    """Ascend the exact start value of the short corridor and compare with the closed form."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import optax
+    from rich.console import Console
+    from rich.table import Table
+
+    from pgax import mdp
+
+    console = Console()
+    with jax.enable_x64(True):
+        corridor = mdp.short_corridor()
+
+        def start_value(theta):
+            return mdp.objective(corridor, mdp.short_corridor_policy(theta), "start")
+
+        p0 = config.initial_right_probability
+        theta = jnp.array([np.log(p0), np.log1p(-p0)])
+        optimiser = optax.adam(config.learning_rate)
+        opt_state = optimiser.init(theta)
+
+        @jax.jit
+        def ascend(theta, opt_state):
+            value, gradient = jax.value_and_grad(start_value)(theta)
+            updates, opt_state = optimiser.update(-gradient, opt_state)
+            return optax.apply_updates(theta, updates), opt_state, value
+
+        history = []
+        for step in range(config.steps):
+            p = float(jax.nn.softmax(theta)[0])
+            theta, opt_state, value = ascend(theta, opt_state)
+            history.append((step, p, float(value)))
+        final_p = float(jax.nn.softmax(theta)[0])
+        final_value = float(start_value(theta))
+        exact = mdp.policy_gradient(corridor, mdp.short_corridor_policy, theta, "start")
+        disagreement = float(jnp.max(jnp.abs(exact.autodiff - exact.theorem)))
+
+    best_p = 2.0 - np.sqrt(2.0)
+    best_value = float(mdp.short_corridor_start_value(best_p))
+    epsilon_values = {
+        "epsilon_greedy_right": float(mdp.short_corridor_start_value(0.95)),
+        "epsilon_greedy_left": float(mdp.short_corridor_start_value(0.05)),
+    }
+    table = Table(title="Short corridor (S&B Example 13.1): exact gradient ascent on v_π(s0)")
+    table.add_column("step", justify="right")
+    table.add_column("π(right)", justify="right")
+    table.add_column("v_π(s0) exact", justify="right")
+    table.add_column("closed form", justify="right")
+    shown = sorted({0, 1, 5, 10, 25, 50, 100, 200, config.steps - 1} & set(range(config.steps)))
+    for step in shown:
+        _, p, value = history[step]
+        table.add_row(str(step), f"{p:.6f}", f"{value:.6f}",
+                      f"{float(mdp.short_corridor_start_value(p)):.6f}")
+    console.print(table)
+    console.print(
+        f"reached π(right) = {final_p:.6f}, v(s0) = {final_value:.6f}; the optimum is "
+        f"p* = 2 − √2 = {best_p:.6f}, v* = {best_value:.6f}.\n"
+        f"ε-greedy (ε = 0.1) values: right {epsilon_values['epsilon_greedy_right']:.2f}, "
+        f"left {epsilon_values['epsilon_greedy_left']:.2f}.  "
+        f"Policy-gradient theorem vs autodiff at the end: max |Δ| = {disagreement:.2e}."
+    )
+    summary = {
+        "problem": config.problem,
+        "steps": config.steps,
+        "final_right_probability": final_p,
+        "final_start_value": final_value,
+        "optimal_right_probability": best_p,
+        "optimal_start_value": best_value,
+        "theorem_autodiff_max_abs_difference": disagreement,
+        **epsilon_values,
+    }
+    if config.out is not None:
+        _write_atomic(config.out / "summary.json", json.dumps(summary, indent=2).encode())
+        _plot_corridor(config.out / "value_curve.png", history, best_p, best_value)
+        console.print(f"wrote {config.out / 'summary.json'} and {config.out / 'value_curve.png'}")
+    return summary
+
+
+def _plot_corridor(path: Path, history, best_p: float, best_value: float) -> None:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from pgax.mdp import short_corridor_start_value
+
+    grid = np.linspace(0.01, 0.99, 491)
+    figure, axis = plt.subplots(figsize=(6.4, 4.0))
+    axis.plot(grid, short_corridor_start_value(grid), label="v_π(s0), closed form")
+    path_p = np.array([p for _, p, _ in history])
+    path_v = np.array([v for _, _, v in history])
+    axis.plot(path_p, path_v, ".", markersize=3, label="exact gradient ascent")
+    axis.axhline(best_value, linestyle="--", color="grey", linewidth=0.8)
+    axis.plot([best_p], [best_value], "k*", markersize=10, label=f"optimum p* = {best_p:.3f}")
+    axis.set_ylim(-100, 0)
+    axis.set_xlabel("probability of right, π(right)")
+    axis.set_ylabel("value of the start state")
+    axis.set_title("Short corridor with switched actions (S&B Example 13.1)")
+    axis.legend(loc="lower center")
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
+    plt.close(figure)
+    _write_atomic(path, buffer.getvalue())
+
+
+COMMANDS = {"solve": Solve}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `pgax` command; returns the process exit status."""
+    try:
+        config = tyro.extras.subcommand_cli_from_dict(
+            COMMANDS, args=argv, prog="pgax",
+            description="pgax: policy-gradient and actor-critic reinforcement learning on JAX.",
+        )
+        if isinstance(config, Solve):
+            run_solve(config)
+    except PgaxError as error:
+        print(f"pgax: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,23 @@
+"""Shared test set-up: float64 where a test asks for it, and a persistent compilation cache."""
+
+import os
+from pathlib import Path
+
+import jax
+import pytest
+from hypothesis import settings
+
+# A second run of the suite reuses compiled programs instead of compiling them again.
+_CACHE = Path(os.environ.get("PGAX_TEST_JAX_CACHE", Path(__file__).parent.parent / ".jax_cache"))
+jax.config.update("jax_compilation_cache_dir", str(_CACHE))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+settings.register_profile("pgax", deadline=None, max_examples=15, derandomize=True)
+settings.load_profile("pgax")
+
+
+@pytest.fixture
+def x64():
+    """Run the test body with 64-bit floats (exact-MDP comparisons to 1e-5 and below)."""
+    with jax.enable_x64(True):
+        yield
