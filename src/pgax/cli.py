@@ -1,6 +1,6 @@
 """The `pgax` command line.
 
-    pgax solve short-corridor [--steps N] [--learning-rate A] [--out DIR]
+    pgax solve [short-corridor] [--steps N] [--learning-rate A] [--out DIR]
 
 Errors a user can cause print one sentence and exit with status 2, without a traceback.
 """
@@ -25,7 +25,7 @@ class Solve:
     """Solve a lecture problem exactly: gradient ascent on the exact objective with the exact
     policy gradient (pgax.mdp), checked against the closed-form optimum."""
 
-    problem: Literal["short-corridor"] = "short-corridor"
+    problem: tyro.conf.Positional[Literal["short-corridor"]] = "short-corridor"
     """which problem to solve (S&B Example 13.1, the short corridor with switched actions)"""
     steps: int = 400
     """gradient-ascent steps on θ"""
@@ -34,7 +34,7 @@ class Solve:
     initial_right_probability: float = 0.05
     """π(right) at the start; 0.05 is the book's ε-greedy-left policy"""
     out: Path | None = Path("runs/short-corridor")
-    """directory for summary.json and value_curve.png (none written when omitted)"""
+    """directory for summary.json and value_curve.png; None writes nothing"""
 
     def __post_init__(self):
         if self.steps < 1:

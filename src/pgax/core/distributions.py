@@ -92,7 +92,7 @@ def tanh_squashed_gaussian(mean, log_std, low=-1.0, high=1.0, *, learn_std: bool
     """
     low = jnp.asarray(low, dtype=jnp.result_type(float, mean))
     high = jnp.asarray(high, dtype=low.dtype)
-    if not bool(jnp.all(high > low)):
+    if not isinstance(high - low, jax.core.Tracer) and not bool(jnp.all(high > low)):
         raise ConfigError(f"action bounds low={low} and high={high}; every high must exceed low.")
     base = diag_gaussian(mean, log_std, learn_std=learn_std)
     shift = jnp.broadcast_to((high + low) / 2.0, base.event_shape)

@@ -1,0 +1,51 @@
+"""The `pgax` command: the README's main job and its error handling."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from pgax.cli import main
+
+
+def _pgax(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "pgax.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def test_solve_short_corridor_reaches_the_closed_form_optimum(tmp_path):
+    done = _pgax("solve", "short-corridor", "--out", str(tmp_path / "run"))
+    assert done.returncode == 0, done.stderr
+    assert "0.585786" in done.stdout and "-11.656854" in done.stdout
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["final_right_probability"] == pytest.approx(2 - 2**0.5, abs=1e-5)
+    assert summary["final_start_value"] == pytest.approx(-11.656854, abs=1e-5)
+    assert summary["theorem_autodiff_max_abs_difference"] < 1e-10
+    assert summary["epsilon_greedy_right"] == pytest.approx(-44.21, abs=0.01)
+    png = (tmp_path / "run" / "value_curve.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 10_000
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["solve", "--learning-rate", "-1"], "learning-rate"),
+        (["solve", "--steps", "0"], "steps"),
+        (["solve", "long-corridor"], "long-corridor"),
+        (["train"], "train"),
+    ],
+)
+def test_bad_input_exits_2_with_one_message_and_no_traceback(args, message):
+    done = _pgax(*args)
+    assert done.returncode == 2
+    assert message in done.stderr + done.stdout
+    assert "Traceback" not in done.stderr
+
+
+def test_few_steps_do_not_reach_the_optimum(tmp_path, capsys):
+    """The ascent, not a hard-coded answer, produces the optimum."""
+    assert main(["solve", "--steps", "3", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["final_right_probability"] < 0.2
+    assert summary["final_start_value"] < -30
