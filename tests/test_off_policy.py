@@ -147,3 +147,39 @@ def test_vtrace_targets_carry_no_gradient():
         return out.targets.sum()
 
     np.testing.assert_allclose(jax.grad(total_target)(jnp.arange(5.0)), np.zeros(5))
+
+
+@pytest.mark.parametrize("estimator", ["lambda", "n_step", "gae", "is_n_step", "vtrace"])
+def test_a_truncation_splits_the_trace_into_independent_episodes(estimator):
+    """With a time-limit cut after step 3, every estimator computed on the whole trace equals the
+    estimator computed on each episode alone (the first one bootstrapping from next_values[3])."""
+    rng = np.random.default_rng(8)
+    rewards, values = rng.normal(size=8), rng.normal(size=8)
+    next_values = np.append(values[1:], rng.normal())
+    next_values[3] = 5.0  # the first episode's true final observation, not values[4]
+    discounts, ratios = np.full(8, 0.9), np.exp(rng.normal(scale=0.5, size=8))
+    truncated = np.zeros(8)
+    truncated[3] = 1.0
+
+    def compute(sl, flags):
+        r, v, nv, d, rho = rewards[sl], values[sl], next_values[sl], discounts[sl], ratios[sl]
+        f = None if flags is None else flags[sl]
+        if estimator == "lambda":
+            return returns.lambda_returns(r, d, nv, 0.8, f)
+        if estimator == "n_step":
+            return returns.n_step_returns(r, d, nv, 3, f)
+        if estimator == "gae":
+            return returns.gae(r, d, v, nv, 0.8, f)
+        if estimator == "is_n_step":
+            return off_policy.importance_sampled_n_step_returns(r, d, nv, rho, 3, f)
+        out = off_policy.vtrace(r, d, v, nv, rho, 0.8, truncated=f)
+        return jnp.concatenate([out.targets, out.pg_advantages])
+
+    whole = compute(slice(0, 8), truncated)
+    first, second = compute(slice(0, 4), None), compute(slice(4, 8), None)
+    if estimator == "vtrace":
+        whole = whole.reshape(2, 8)
+        first, second = first.reshape(2, 4), second.reshape(2, 4)
+        np.testing.assert_allclose(whole, np.concatenate([first, second], axis=1), rtol=1e-5)
+    else:
+        np.testing.assert_allclose(whole, np.concatenate([first, second]), rtol=1e-5)

@@ -17,8 +17,3 @@ class ConfigError(PgaxError, ValueError):
 class CheckpointError(PgaxError):
     """A checkpoint that is missing, corrupt, or was written by something other than pgax."""
 
-
-def require(condition: bool, message: str) -> None:
-    """Raise `ConfigError(message)` unless `condition` holds."""
-    if not condition:
-        raise ConfigError(message)

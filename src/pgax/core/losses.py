@@ -13,7 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from pgax.core._checks import same_shape
+from pgax.core._common import same_shape
 from pgax.errors import ConfigError
 
 

@@ -14,18 +14,21 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from pgax.core._checks import broadcast_per_step, continuation, same_shape, time_major
+from pgax.core._common import (
+    as_float,
+    broadcast_per_step,
+    continuation,
+    next_or_bootstrap,
+    same_shape,
+    time_major,
+)
 from pgax.errors import ConfigError
-
-
-def _as_float(x):
-    return jnp.asarray(x, dtype=jnp.result_type(float, x))
 
 
 def importance_ratios(target_log_probs, behaviour_log_probs):
     """ρ_t = π(A_t|S_t) / μ(A_t|S_t) = exp(log π − log μ). Source: Sutton & Barto eq. 5.3."""
     same_shape(target_log_probs=target_log_probs, behaviour_log_probs=behaviour_log_probs)
-    return jnp.exp(_as_float(target_log_probs) - _as_float(behaviour_log_probs))
+    return jnp.exp(as_float(target_log_probs) - as_float(behaviour_log_probs))
 
 
 def importance_sampled_n_step_returns(
@@ -52,18 +55,17 @@ def importance_sampled_n_step_returns(
     if values is not None:
         same_shape(rewards=rewards, values=values)
     cont = continuation(truncated, shape)
-    rewards, discounts = _as_float(rewards), _as_float(discounts)
-    next_values, ratios = _as_float(next_values), _as_float(ratios)
+    rewards, discounts = as_float(rewards), as_float(discounts)
+    next_values, ratios = as_float(next_values), as_float(ratios)
 
     def correct(target):
         g = ratios * target
         if values is not None:
-            g = g + (1.0 - ratios) * _as_float(values)
+            g = g + (1.0 - ratios) * as_float(values)
         return g
 
     def backup(_, g):
-        g_next = jnp.concatenate([g[1:], g[-1:]], axis=0)
-        follow = jnp.where(cont > 0, g_next, next_values)
+        follow = next_or_bootstrap(g, next_values, cont)
         return correct(rewards + discounts * follow)
 
     first = correct(rewards + discounts * next_values)
@@ -116,9 +118,9 @@ def vtrace(
         raise ConfigError(f"clip_pg_rho is {clip_pg_rho!r}; it must be a positive number.")
     lam = broadcast_per_step("lambda_", lambda_, shape)
     cont = continuation(truncated, shape)
-    rewards, discounts = _as_float(rewards), _as_float(discounts)
+    rewards, discounts = as_float(rewards), as_float(discounts)
     values, next_values, ratios = map(
-        lambda x: jax.lax.stop_gradient(_as_float(x)), (values, next_values, ratios)
+        lambda x: jax.lax.stop_gradient(as_float(x)), (values, next_values, ratios)
     )
 
     rho = jnp.minimum(clip_rho, ratios)
@@ -133,10 +135,9 @@ def vtrace(
     init = jnp.zeros(shape[1:], dtype=deltas.dtype)
     _, errors = jax.lax.scan(step, init, (deltas, discounts, c, cont), reverse=True)
     targets = values + errors
-    targets_next = jnp.concatenate([targets[1:], targets[-1:]], axis=0)
     # With λ < 1 the bootstrap mixes v_{s+1} and V(x_{s+1}) as the λ-return does, so that
     # λ = 0 gives the one-step advantage ρ^{pg}_s (r_s + γ_s V(x_{s+1}) − V(x_s)), as in rlax.
-    targets_next = lam * cont * targets_next + (1.0 - lam * cont) * next_values
+    targets_next = lam * next_or_bootstrap(targets, next_values, cont) + (1.0 - lam) * next_values
     pg_rho = jnp.minimum(clip_pg_rho, ratios)
     pg_advantages = pg_rho * (rewards + discounts * targets_next - values)
     return VTraceOutput(targets=targets, errors=errors, pg_advantages=pg_advantages)

@@ -20,17 +20,20 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from pgax.core._checks import broadcast_per_step, continuation, same_shape, time_major
+from pgax.core._common import (
+    as_float,
+    broadcast_per_step,
+    continuation,
+    next_or_bootstrap,
+    same_shape,
+    time_major,
+)
 from pgax.errors import ConfigError
-
-
-def _as_float(x):
-    return jnp.asarray(x, dtype=jnp.result_type(float, x))
 
 
 def _per_step_next_values(next_values, shape, truncated):
     """Accept next_values as [T, ...] or, without truncation, as a final bootstrap [...]."""
-    next_values = _as_float(next_values)
+    next_values = as_float(next_values)
     if next_values.shape == shape:
         return next_values
     if next_values.shape == shape[1:]:
@@ -61,7 +64,7 @@ def td_errors(rewards, discounts, values, next_values):
     """
     time_major("rewards", rewards)
     same_shape(rewards=rewards, discounts=discounts, values=values, next_values=next_values)
-    return _as_float(rewards) + _as_float(discounts) * _as_float(next_values) - _as_float(values)
+    return as_float(rewards) + as_float(discounts) * as_float(next_values) - as_float(values)
 
 
 def lambda_returns(rewards, discounts, next_values, lambda_=1.0, truncated=None):
@@ -87,7 +90,7 @@ def lambda_returns(rewards, discounts, next_values, lambda_=1.0, truncated=None)
     next_values = _per_step_next_values(next_values, shape, truncated)
     lam = broadcast_per_step("lambda_", lambda_, shape)
     cont = continuation(truncated, shape)
-    rewards, discounts = _as_float(rewards), _as_float(discounts)
+    rewards, discounts = as_float(rewards), as_float(discounts)
 
     def step(g_next, x):
         r, gamma, v_next, lam_t, c = x
@@ -125,12 +128,11 @@ def n_step_returns(rewards, discounts, next_values, n: int, truncated=None):
     shape = same_shape(rewards=rewards, discounts=discounts)
     next_values = _per_step_next_values(next_values, shape, truncated)
     cont = continuation(truncated, shape)
-    rewards, discounts = _as_float(rewards), _as_float(discounts)
+    rewards, discounts = as_float(rewards), as_float(discounts)
 
     def backup(_, g):
-        # g holds G^{(k)}; shifting by one step gives G^{(k)}_{t+1} for every t at once.
-        g_next = jnp.concatenate([g[1:], g[-1:]], axis=0)
-        follow = jnp.where(cont > 0, g_next, next_values)
+        # g holds G^{(k)}; one shift gives G^{(k)}_{t+1} for every t at once.
+        follow = next_or_bootstrap(g, next_values, cont)
         return rewards + discounts * follow
 
     first = rewards + discounts * next_values
@@ -157,4 +159,4 @@ def gae(rewards, discounts, values, next_values, lambda_=0.95, truncated=None):
         return a, a
 
     init = jnp.zeros(shape[1:], dtype=deltas.dtype)
-    return _backward(step, init, (deltas, _as_float(discounts), lam, cont))
+    return _backward(step, init, (deltas, as_float(discounts), lam, cont))

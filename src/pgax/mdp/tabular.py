@@ -123,7 +123,8 @@ def _validate_mdp(transitions, rewards, discount, initial) -> None:
 
 
 def check_policy(mdp: TabularMDP, policy) -> None:
-    """Raise ConfigError unless `policy` is a stochastic matrix [S, A] for `mdp` (when concrete)."""
+    """Raise ConfigError unless `policy` is a stochastic matrix [S, A] for `mdp` (when concrete):
+    π(a|s) ≥ 0 and Σ_a π(a|s) = 1 for every s (Sutton & Barto 2018, §3.5)."""
     value = _concrete(policy)
     if value is None:
         return
@@ -140,12 +141,12 @@ def check_policy(mdp: TabularMDP, policy) -> None:
 
 
 def state_transition_matrix(mdp: TabularMDP, policy):
-    """P_π[s, s'] = Σ_a π(a|s) P(s'|s, a)."""
+    """P_π[s, s'] = Σ_a π(a|s) P(s'|s, a), the state chain under π (S&B eq. 3.4 marginalised)."""
     return jnp.einsum("sa,sat->st", policy, jnp.asarray(mdp.transitions))
 
 
 def expected_rewards(mdp: TabularMDP, policy):
-    """r_π[s] = Σ_a π(a|s) r(s, a)."""
+    """r_π[s] = Σ_a π(a|s) r(s, a), the expected reward under π (S&B eq. 3.5)."""
     return jnp.sum(policy * jnp.asarray(mdp.rewards), axis=-1)
 
 

@@ -1,4 +1,5 @@
-"""Shape checks shared by the core functions (static shapes, so they work under `jit`)."""
+"""Pieces shared by the core functions: shape checks (static, so they work under `jit`) and the
+continuation that lets every recursion stop and bootstrap at a cut."""
 
 from __future__ import annotations
 
@@ -55,3 +56,17 @@ def continuation(truncated, shape: tuple[int, ...]):
             )
         cont = 1.0 - jnp.asarray(truncated, dtype=jnp.result_type(float))
     return cont.at[-1].set(0.0)
+
+
+def as_float(x):
+    """`x` as a floating-point array (integers promote to the default float)."""
+    return jnp.asarray(x, dtype=jnp.result_type(float, x))
+
+
+def next_or_bootstrap(sequence, next_values, cont):
+    """x_{t+1} where the trajectory continues (c_t > 0), else the bootstrap v(S_{t+1}).
+
+    One shifted copy of the whole sequence, so an n-step recursion costs n vector operations.
+    """
+    following = jnp.concatenate([sequence[1:], sequence[-1:]], axis=0)
+    return jnp.where(cont > 0, following, next_values)
