@@ -116,10 +116,12 @@ def test_tanh_squashed_log_prob_matches_change_of_variables():
 
 
 def test_tanh_squashed_density_integrates_to_one():
-    policy = distributions.tanh_squashed_gaussian(jnp.array([0.8]), jnp.array([0.3]), -3.0, 1.0)
-    density = jax.jit(lambda a: jnp.exp(policy.log_prob(jnp.array([a]))))
-    mass, _ = integrate.quad(lambda a: float(density(a)), -3.0 + 1e-6, 1.0 - 1e-6, limit=200)
-    assert mass == pytest.approx(1.0, abs=2e-3)
+    with jax.enable_x64(True):
+        policy = distributions.tanh_squashed_gaussian(jnp.array([0.8]), jnp.array([0.3]), -3.0,
+                                                      1.0)
+        density = jax.jit(lambda a: jnp.exp(policy.log_prob(jnp.array([a]))))
+        mass, _ = integrate.quad(lambda a: float(density(a)), -3.0, 1.0, limit=200)
+    assert mass == pytest.approx(1.0, abs=1e-6)
 
 
 def test_tanh_bounds_must_be_ordered():

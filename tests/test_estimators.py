@@ -67,6 +67,8 @@ def test_reinforce_matches_exact_gradient_and_baseline_reduces_variance(discount
         error = np.abs(mean - np.asarray(exact.autodiff)[:-1])
         assert np.all(error < 4 * standard_error + 1e-9), (label, error / standard_error)
         variances[label] = float((std**2).sum())
+    print(f"discount {discount}: total variance without baseline {variances['none']:.3f}, "
+          f"with b = J {variances['constant']:.3f}")
     assert variances["constant"] < 0.5 * variances["none"], variances
 
 
