@@ -2,12 +2,13 @@
 
 Layers (arrows point down only): `pgax.core` holds the lecture's mathematics as small pure
 functions; `pgax.mdp` computes exact objectives and exact policy gradients of tabular MDPs,
-the ground truth every estimator is tested against.
+the ground truth every estimator is tested against; `pgax.envs` holds JAX-native environments
+with gymnax's interface and, where one exists, their exact `TabularMDP`.
 """
 
 from importlib.metadata import PackageNotFoundError, version
 
-from pgax import core, errors, mdp
+from pgax import core, envs, errors, mdp
 from pgax.errors import CheckpointError, ConfigError
 
 try:
@@ -15,4 +16,4 @@ try:
 except PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0.0.0+unknown"
 
-__all__ = ["CheckpointError", "ConfigError", "__version__", "core", "errors", "mdp"]
+__all__ = ["CheckpointError", "ConfigError", "__version__", "core", "envs", "errors", "mdp"]
