@@ -36,7 +36,27 @@ def testbed_params(key, num_arms: int = 10, mean: float = 0.0, std: float = 1.0,
     return GaussianBanditParams(means=means, reward_std=reward_std)
 
 
-class GaussianBandit(TabularEnvironment):
+class _OneStepBandit(TabularEnvironment):
+    """Shared parts of the one-pull problems: k arms, and episodes that always terminate."""
+
+    num_arms: int
+
+    @property
+    def name(self) -> str:
+        return type(self).__name__
+
+    @property
+    def num_actions(self) -> int:
+        return self.num_arms
+
+    def action_space(self, params=None):
+        return spaces.Discrete(self.num_arms)
+
+    def is_truncated(self, state, params):
+        return jnp.bool_(False)  # every episode terminates after its one step
+
+
+class GaussianBandit(_OneStepBandit):
     """Each episode is one pull: R ~ N(q*(A), σ²), then the episode ends. Observation: [1]."""
 
     def __init__(self, num_arms: int = 10):
@@ -48,17 +68,6 @@ class GaussianBandit(TabularEnvironment):
     def default_params(self) -> GaussianBanditParams:
         return testbed_params(jax.random.PRNGKey(0), self.num_arms, mean=4.0)
 
-    @property
-    def name(self) -> str:
-        return "GaussianBandit"
-
-    @property
-    def num_actions(self) -> int:
-        return self.num_arms
-
-    def action_space(self, params=None):
-        return spaces.Discrete(self.num_arms)
-
     def observation_space(self, params=None):
         return spaces.Box(1.0, 1.0, (1,), jnp.float32)
 
@@ -69,9 +78,6 @@ class GaussianBandit(TabularEnvironment):
         reward = params.means[action] + params.reward_std * jax.random.normal(key)
         new_state = BanditState(context=state.context, time=state.time + 1)
         return jnp.ones(1, jnp.float32), new_state, reward, jnp.bool_(True), {}
-
-    def is_truncated(self, state, params):
-        return jnp.bool_(False)  # every episode terminates after its one step
 
     def tabular_mdp(self, params=None) -> TabularMDP:
         params = self.default_params if params is None else params
@@ -97,7 +103,7 @@ class ContextualBanditParams:
     max_steps_in_episode: int = 1
 
 
-class ContextualBandit(TabularEnvironment):
+class ContextualBandit(_OneStepBandit):
     """Observe a context c ~ Pr(c) as a one-hot, pull an arm, get R ~ N(q*(c, A), σ²), end.
 
     The lecture's "bandit with different observations": the best arm depends on the context.
@@ -114,17 +120,6 @@ class ContextualBandit(TabularEnvironment):
         probs = jnp.full(self.num_contexts, 1.0 / self.num_contexts)
         return ContextualBanditParams(means=means, context_probs=probs)
 
-    @property
-    def name(self) -> str:
-        return "ContextualBandit"
-
-    @property
-    def num_actions(self) -> int:
-        return self.num_arms
-
-    def action_space(self, params=None):
-        return spaces.Discrete(self.num_arms)
-
     def observation_space(self, params=None):
         return spaces.Box(0.0, 1.0, (self.num_contexts,), jnp.float32)
 
@@ -137,9 +132,6 @@ class ContextualBandit(TabularEnvironment):
         reward = params.means[state.context, action] + params.reward_std * jax.random.normal(key)
         new_state = BanditState(context=state.context, time=state.time + 1)
         return one_hot(state.context, self.num_contexts), new_state, reward, jnp.bool_(True), {}
-
-    def is_truncated(self, state, params):
-        return jnp.bool_(False)  # every episode terminates after its one step
 
     def tabular_mdp(self, params=None) -> TabularMDP:
         params = self.default_params if params is None else params
