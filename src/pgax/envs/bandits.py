@@ -49,9 +49,6 @@ class _OneStepBandit(TabularEnvironment):
     def num_actions(self) -> int:
         return self.num_arms
 
-    def action_space(self, params=None):
-        return spaces.Discrete(self.num_arms)
-
     def is_truncated(self, state, params):
         return jnp.bool_(False)  # every episode terminates after its one step
 

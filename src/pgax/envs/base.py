@@ -14,7 +14,7 @@ import abc
 
 import jax
 import jax.numpy as jnp
-from gymnax.environments import environment
+from gymnax.environments import environment, spaces
 
 from pgax.mdp import TabularMDP
 
@@ -26,6 +26,10 @@ class TabularEnvironment(environment.Environment, abc.ABC):
     of an environment state) and `observations(params)` (the observation emitted in each model
     state, [S, ...]; aliased states share a row).
     """
+
+    def action_space(self, params=None):
+        """Discrete(num_actions): every tabular environment has finitely many actions."""
+        return spaces.Discrete(self.num_actions)
 
     @abc.abstractmethod
     def tabular_mdp(self, params) -> TabularMDP:

@@ -23,7 +23,6 @@ class CorridorState:
 @struct.dataclass
 class CorridorParams:
     max_steps_in_episode: int = 1000
-    fully_observed: bool = struct.field(pytree_node=False, default=False)
 
 
 class ShortCorridor(TabularEnvironment):
@@ -39,18 +38,15 @@ class ShortCorridor(TabularEnvironment):
 
     @property
     def default_params(self) -> CorridorParams:
-        return CorridorParams(fully_observed=self.fully_observed)
+        return CorridorParams()
 
     @property
     def name(self) -> str:
-        return "ShortCorridor"
+        return "ShortCorridor" + ("-observed" if self.fully_observed else "")
 
     @property
     def num_actions(self) -> int:
         return 2
-
-    def action_space(self, params=None):
-        return spaces.Discrete(2)
 
     def observation_space(self, params=None):
         size = 3 if self.fully_observed else 1

@@ -59,9 +59,6 @@ class AliasedGridworld(TabularEnvironment):
     def num_actions(self) -> int:
         return 4
 
-    def action_space(self, params=None):
-        return spaces.Discrete(4)
-
     def observation_space(self, params=None):
         return spaces.Box(0.0, 1.0, (5 if self.fully_observed else 4,), jnp.float32)
 
