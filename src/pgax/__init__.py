@@ -3,12 +3,15 @@
 Layers (arrows point down only): `pgax.core` holds the lecture's mathematics as small pure
 functions; `pgax.mdp` computes exact objectives and exact policy gradients of tabular MDPs,
 the ground truth every estimator is tested against; `pgax.envs` holds JAX-native environments
-with gymnax's interface and, where one exists, their exact `TabularMDP`.
+with gymnax's interface and, where one exists, their exact `TabularMDP`; `pgax.nets` holds the
+policy and value parameterisations; `pgax.learners` the classic learners (gradient bandit,
+REINFORCE, one-step actor-critic, hill climbing, ES); `pgax.experiments` the lecture's and the
+textbook's figures, reproducible by name.
 """
 
 from importlib.metadata import PackageNotFoundError, version
 
-from pgax import core, envs, errors, mdp
+from pgax import core, envs, errors, learners, mdp, nets
 from pgax.errors import CheckpointError, ConfigError
 
 try:
@@ -16,4 +19,5 @@ try:
 except PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0.0.0+unknown"
 
-__all__ = ["CheckpointError", "ConfigError", "__version__", "core", "envs", "errors", "mdp"]
+__all__ = ["CheckpointError", "ConfigError", "__version__", "core", "envs", "errors", "learners",
+           "mdp", "nets"]

@@ -13,22 +13,29 @@ from collections.abc import Callable
 from pgax.envs.bandits import (
     ContextualBandit,
     ContextualBanditParams,
+    ContinuousBandit,
+    ContinuousBanditParams,
     GaussianBandit,
     GaussianBanditParams,
     testbed_params,
 )
 from pgax.envs.base import TabularEnvironment
 from pgax.envs.corridor import ShortCorridor
+from pgax.envs.games import PAYOFF, GameParams, RockPaperScissors, best_response
 from pgax.envs.gridworld import AliasedGridworld
 from pgax.errors import ConfigError
 
-REGISTRY: dict[str, Callable[..., TabularEnvironment]] = {
+REGISTRY: dict[str, Callable[..., object]] = {
     "GaussianBandit": GaussianBandit,
     "ContextualBandit": ContextualBandit,
     "ShortCorridor": ShortCorridor,
     "ShortCorridor-observed": lambda: ShortCorridor(fully_observed=True),
     "AliasedGridworld": AliasedGridworld,
     "AliasedGridworld-observed": lambda: AliasedGridworld(fully_observed=True),
+    "RockPaperScissors": RockPaperScissors,
+    "RockPaperScissors-exploiter": lambda: RockPaperScissors(opponent="exploiter"),
+    "RockPaperScissors-self_play": lambda: RockPaperScissors(opponent="self_play"),
+    "ContinuousBandit": ContinuousBandit,
 }
 
 
@@ -44,14 +51,20 @@ def make(name: str, **kwargs):
 
 
 __all__ = [
+    "PAYOFF",
     "REGISTRY",
     "AliasedGridworld",
     "ContextualBandit",
     "ContextualBanditParams",
+    "ContinuousBandit",
+    "ContinuousBanditParams",
+    "GameParams",
     "GaussianBandit",
     "GaussianBanditParams",
+    "RockPaperScissors",
     "ShortCorridor",
     "TabularEnvironment",
+    "best_response",
     "make",
     "testbed_params",
 ]

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from gymnax.environments import spaces
+from gymnax.environments import environment, spaces
 
 from pgax.envs.base import TabularEnvironment, one_hot
 from pgax.errors import ConfigError
@@ -145,3 +145,53 @@ class ContextualBandit(_OneStepBandit):
 
     def observations(self, params=None):
         return jnp.concatenate([jnp.eye(self.num_contexts), jnp.zeros((1, self.num_contexts))])
+
+
+@struct.dataclass
+class ContinuousBanditParams:
+    target: float = 2.0  # the best action c
+    reward_std: float = 0.5
+    max_steps_in_episode: int = 1
+
+
+class ContinuousBandit(environment.Environment):
+    """A one-step problem with one continuous action: R = −(A − c)² + noise.
+
+    Under a Gaussian policy N(μ, σ²), J(μ, σ) = E[R] = −(μ − c)² − σ², maximised by μ = c,
+    σ → 0: the smallest test that the Gaussian score function (S&B §13.7) ascends J.
+    """
+
+    @property
+    def name(self) -> str:
+        return "ContinuousBandit"
+
+    @property
+    def default_params(self) -> ContinuousBanditParams:
+        return ContinuousBanditParams()
+
+    @property
+    def num_actions(self) -> int:
+        return 1
+
+    def action_space(self, params=None):
+        return spaces.Box(-10.0, 10.0, (1,), jnp.float32)
+
+    def observation_space(self, params=None):
+        return spaces.Box(1.0, 1.0, (1,), jnp.float32)
+
+    def reset_env(self, key, params):
+        return jnp.ones(1, jnp.float32), BanditState(context=jnp.int32(0), time=jnp.int32(0))
+
+    def step_env(self, key, state, action, params):
+        action = jnp.reshape(action, ())
+        reward = -((action - params.target) ** 2) + params.reward_std * jax.random.normal(key)
+        return (jnp.ones(1, jnp.float32), BanditState(context=state.context, time=state.time + 1),
+                reward.astype(jnp.float32), jnp.bool_(True), {})
+
+    def is_truncated(self, state, params):
+        return jnp.bool_(False)
+
+    @staticmethod
+    def expected_reward(params, mean, std):
+        """J(μ, σ) = −(μ − c)² − σ², exactly."""
+        return -((mean - params.target) ** 2) - std**2
