@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Literal
 
 import tyro
 
 from pgax.errors import ConfigError, PgaxError
+from pgax.io.files import write_atomic
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,20 +47,6 @@ class Solve:
                 f"--initial-right-probability is {self.initial_right_probability}; it must be "
                 "strictly between 0 and 1."
             )
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file and a rename, so a reader never sees
-    half a file and an existing file survives a failed write."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def run_solve(config: Solve) -> dict:
@@ -138,7 +123,7 @@ def run_solve(config: Solve) -> dict:
         **epsilon_values,
     }
     if config.out is not None:
-        _write_atomic(config.out / "summary.json", json.dumps(summary, indent=2).encode())
+        write_atomic(config.out / "summary.json", json.dumps(summary, indent=2).encode())
         _plot_corridor(config.out / "value_curve.png", history, best_p, best_value)
         console.print(f"wrote {config.out / 'summary.json'} and {config.out / 'value_curve.png'}")
     return summary
@@ -171,7 +156,7 @@ def _plot_corridor(path: Path, history, best_p: float, best_value: float) -> Non
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
     plt.close(figure)
-    _write_atomic(path, buffer.getvalue())
+    write_atomic(path, buffer.getvalue())
 
 
 COMMANDS = {"solve": Solve}
