@@ -9,6 +9,10 @@ from pgax import envs, mdp
 from pgax.errors import ConfigError
 
 STEPS, PARALLEL = 400, 256
+# Environments with an exact model (the exploiter remembers the whole history, self-play has
+# two learners, and the continuous bandit has infinitely many actions).
+MODELLED = sorted(set(envs.REGISTRY) - {"RockPaperScissors-exploiter",
+                                        "RockPaperScissors-self_play", "ContinuousBandit"})
 
 
 def _rollout(env, params, key):
@@ -35,7 +39,7 @@ def _rollout(env, params, key):
     return [np.asarray(x).reshape(-1) for x in records]
 
 
-@pytest.mark.parametrize("name", sorted(envs.REGISTRY))
+@pytest.mark.parametrize("name", MODELLED)
 def test_sampled_dynamics_agree_with_the_tabular_model(name):
     env, params = envs.make(name)
     model = env.tabular_mdp(params)
@@ -64,7 +68,7 @@ def test_sampled_dynamics_agree_with_the_tabular_model(name):
     assert checked >= model.num_actions
 
 
-@pytest.mark.parametrize("name", sorted(envs.REGISTRY))
+@pytest.mark.parametrize("name", MODELLED)
 def test_reset_distribution_is_the_initial_distribution(name):
     env, params = envs.make(name)
     model = env.tabular_mdp(params)
@@ -144,3 +148,66 @@ def test_time_limit_truncates_and_reports_the_final_observation():
     assert flags == [(False, False), (False, False), (False, True)]
     np.testing.assert_array_equal(info["final_observation"], [0.0, 1.0, 0.0])  # true s1
     np.testing.assert_array_equal(obs, [1.0, 0.0, 0.0])  # already reset to s0
+
+
+def test_models_are_refused_where_none_exists():
+    for name in ("RockPaperScissors-exploiter", "RockPaperScissors-self_play"):
+        env, params = envs.make(name)
+        with pytest.raises(ConfigError, match="no tabular model"):
+            env.tabular_mdp(params)
+
+
+def test_rock_paper_scissors_payoff_is_zero_sum_and_cyclic():
+    payoff = np.asarray(envs.PAYOFF)
+    np.testing.assert_array_equal(payoff, -payoff.T)
+    rock, paper, scissors = 0, 1, 2
+    assert payoff[paper, rock] == payoff[scissors, paper] == payoff[rock, scissors] == 1
+    # Against the uniform policy every move earns 0: uniform is the equilibrium.
+    np.testing.assert_allclose(payoff @ np.full(3, 1 / 3), 0.0, atol=1e-7)
+
+
+def test_exploiter_beats_a_deterministic_player_and_self_play_is_zero_sum():
+    env, params = envs.make("RockPaperScissors-exploiter")
+
+    def play(action, key, rounds=200):
+        _, state = env.reset(key, params)
+
+        def step(state, key):
+            _, state, reward, _, _, info = env.step(key, state, action, params)
+            return state, (reward, info["opponent_action"])
+
+        return jax.lax.scan(step, state, jax.random.split(key, rounds))[1]
+
+    for action in range(3):
+        rewards, replies = play(jnp.int32(action), jax.random.PRNGKey(action))
+        assert float((rewards[1:] == -1).mean()) == 1.0  # after round 1 it always wins
+        assert np.all(np.asarray(replies[1:]) == (action + 1) % 3)
+    self_play, sp_params = envs.make("RockPaperScissors-self_play")
+    _, state = self_play.reset(jax.random.PRNGKey(0), sp_params)
+    for a, b in [(0, 1), (1, 0), (2, 2)]:
+        _, _, reward, *_ = self_play.step(jax.random.PRNGKey(1), state, jnp.array([a, b]),
+                                          sp_params)
+        assert float(reward) == float(envs.PAYOFF[a, b])
+
+
+def test_best_response_breaks_ties_uniformly_on_the_first_round():
+    replies = jax.vmap(lambda k: envs.best_response(k, jnp.zeros(3)))(
+        jax.random.split(jax.random.PRNGKey(0), 30_000))
+    frequencies = np.bincount(np.asarray(replies), minlength=3) / 30_000
+    np.testing.assert_allclose(frequencies, 1 / 3, atol=5 * np.sqrt(2 / 9 / 30_000))
+
+
+def test_continuous_bandit_expected_reward_is_the_closed_form():
+    env, params = envs.make("ContinuousBandit")
+    mean, std = 1.2, 0.7
+    keys = jax.random.split(jax.random.PRNGKey(0), 40_000)
+
+    def pull(key):
+        action_key, step_key = jax.random.split(key)
+        action = mean + std * jax.random.normal(action_key, (1,))
+        _, state = env.reset(key, params)
+        return env.step(step_key, state, action, params)[2]
+
+    rewards = np.asarray(jax.vmap(pull)(keys))
+    exact = env.expected_reward(params, mean, std)
+    assert abs(rewards.mean() - exact) <= 5 * rewards.std() / np.sqrt(rewards.size)

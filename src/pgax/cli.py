@@ -1,6 +1,7 @@
 """The `pgax` command line.
 
     pgax solve [short-corridor] [--steps N] [--learning-rate A] [--out DIR]
+    pgax experiment NAME [--runs N] [--out DIR] [--seed S]
 
 Errors a user can cause print one sentence and exit with status 2, without a traceback.
 """
@@ -47,6 +48,40 @@ class Solve:
                 f"--initial-right-probability is {self.initial_right_probability}; it must be "
                 "strictly between 0 and 1."
             )
+
+
+EXPERIMENT_NAMES = Literal[
+    "gradient-bandit", "short-corridor-reinforce", "short-corridor-baseline",
+    "aliased-gridworld", "rock-paper-scissors", "gradient-free",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """Reproduce a figure of the lecture or the textbook: gradient-bandit (S&B Fig 2.5),
+    short-corridor-reinforce (Fig 13.1), short-corridor-baseline (Fig 13.2), aliased-gridworld,
+    rock-paper-scissors, gradient-free (hill climbing and ES vs REINFORCE). Writes NAME.png,
+    curves.csv and summary.json to --out and prints a table."""
+
+    name: tyro.conf.Positional[EXPERIMENT_NAMES]
+    """which experiment to run"""
+    runs: int | None = None
+    """independent runs, vmapped (default: 2000 for gradient-bandit, 100 for the others)"""
+    out: Path | None = None
+    """output directory (default: runs/NAME)"""
+    seed: int = 0
+    """seed of the first run's key; the same seed gives the same numbers"""
+
+    def __post_init__(self):
+        if self.runs is not None and self.runs < 2:
+            raise ConfigError(f"--runs is {self.runs}; it must be an integer >= 2.")
+
+
+def run_experiment(config: Experiment) -> dict:
+    from pgax import experiments
+
+    out = config.out if config.out is not None else Path("runs") / config.name
+    return experiments.run(config.name, runs=config.runs, out=out, seed=config.seed)
 
 
 def run_solve(config: Solve) -> dict:
@@ -159,7 +194,7 @@ def _plot_corridor(path: Path, history, best_p: float, best_value: float) -> Non
     write_atomic(path, buffer.getvalue())
 
 
-COMMANDS = {"solve": Solve}
+COMMANDS = {"solve": Solve, "experiment": Experiment}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -171,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         if isinstance(config, Solve):
             run_solve(config)
+        elif isinstance(config, Experiment):
+            run_experiment(config)
     except PgaxError as error:
         print(f"pgax: error: {error}", file=sys.stderr)
         return 2

@@ -1,0 +1,48 @@
+"""The lecture's and the textbook's figures, reproducible by name.
+
+    pgax experiment gradient-bandit --runs 2000 --out runs/gradient-bandit
+
+Each experiment writes NAME.png, curves.csv and summary.json ({"curves": {LABEL: {"first",
+"final"}}, ...} plus its own keys) to its output directory and prints a table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from pgax.experiments import aliased_gridworld, gradient_bandit, rock_paper_scissors, short_corridor
+
+EXPERIMENTS: dict[str, tuple[Callable, int, str]] = {
+    # name: (function, default runs, one line for --help)
+    "gradient-bandit": (gradient_bandit.run, 2000,
+                        "S&B Fig 2.5: gradient bandit, α 0.1/0.4, with and without baseline"),
+    "short-corridor-reinforce": (short_corridor.run_reinforce, 100,
+                                 "S&B Fig 13.1: REINFORCE on the short corridor, α = 2^-12..2^-14"),
+    "short-corridor-baseline": (short_corridor.run_baseline, 100,
+                                "S&B Fig 13.2: REINFORCE against REINFORCE with a baseline"),
+    "aliased-gridworld": (aliased_gridworld.run, 100,
+                          "the lecture's aliased gridworld: a stochastic policy beats every "
+                          "deterministic one"),
+    "rock-paper-scissors": (rock_paper_scissors.run, 100,
+                            "self-play, an exploiter and a fixed opponent"),
+    "gradient-free": (short_corridor.run_gradient_free, 100,
+                      "hill climbing and ES against REINFORCE on the same episode budget"),
+}
+
+
+def run(name: str, runs: int | None = None, out=None, seed: int = 0, show_progress: bool = True):
+    """Run experiment `name` and return its summary (also written to `out` when given)."""
+    from pgax.errors import ConfigError
+
+    if name not in EXPERIMENTS:
+        raise ConfigError(
+            f"experiment {name!r} does not exist; choose one of {', '.join(EXPERIMENTS)}."
+        )
+    function, default_runs, _ = EXPERIMENTS[name]
+    runs = default_runs if runs is None else runs
+    if not isinstance(runs, int) or runs < 2:
+        raise ConfigError(f"runs is {runs!r}; it must be an integer >= 2 (a mean and a band).")
+    return function(runs=runs, seed=seed, out=out, show_progress=show_progress)
+
+
+__all__ = ["EXPERIMENTS", "run"]

@@ -1,0 +1,104 @@
+"""pgax.nets: every parameterisation's score matches its closed form (S&B eqs. 2.12, 13.9,
+13.19-13.20), and configuration errors name the field."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pgax import nets
+from pgax.errors import ConfigError
+
+
+def test_tabular_softmax_score_is_indicator_minus_probabilities():
+    policy = nets.TabularSoftmax(3, 4)
+    theta = jax.random.normal(jax.random.PRNGKey(0), (3, 4))
+    state, action = 1, 2
+    score = nets.score(policy, theta, jnp.int32(state), action)
+    expected = np.zeros((3, 4))
+    expected[state] = np.eye(4)[action] - np.asarray(jax.nn.softmax(theta[state]))
+    np.testing.assert_allclose(score, expected, atol=1e-6)
+
+
+def test_action_feature_softmax_score_is_feature_minus_expected_feature():
+    features = jax.random.normal(jax.random.PRNGKey(1), (3, 5))  # x(s, a) for 3 actions
+    policy = nets.ActionFeatureSoftmax(lambda obs: features * obs[0], 5)
+    theta = jax.random.normal(jax.random.PRNGKey(2), (5,))
+    obs = jnp.array([0.7])
+    x = features * 0.7
+    pi = jax.nn.softmax(x @ theta)
+    for action in range(3):
+        expected = x[action] - pi @ x  # S&B eq. 13.9
+        np.testing.assert_allclose(nets.score(policy, theta, obs, action), expected, atol=1e-5)
+
+
+def test_linear_softmax_score_has_the_outer_product_form():
+    policy = nets.LinearSoftmax(num_actions=3)
+    obs = jnp.array([0.5, -1.0, 2.0])
+    params = policy.init(None, obs)
+    params = jax.tree.map(lambda p: p + 0.3 * jnp.arange(p.size).reshape(p.shape), params)
+    pi = policy.distribution(params, obs).probs
+    score = nets.score(policy, params, obs, 1)
+    indicator = jnp.eye(3)[1]
+    np.testing.assert_allclose(score["weights"], jnp.outer(obs, indicator - pi), atol=1e-5)
+    np.testing.assert_allclose(score["bias"], indicator - pi, atol=1e-6)
+
+
+def test_linear_gaussian_with_state_dependent_sigma_matches_sutton_barto_13_19():
+    policy = nets.GaussianPolicy(action_dim=1, mean="linear", std="state_dependent")
+    obs = jnp.array([1.0, 0.5])
+    params = policy.init(None, obs)
+    params = {"mean": jnp.array([[0.3, -0.2], [0.1, 0.4]]), "bias": jnp.zeros(2)}
+    mu = float(obs @ params["mean"][:, 0])
+    sigma = float(np.exp(obs @ params["mean"][:, 1]))
+    action = jnp.array([1.3])
+    score = nets.score(policy, params, obs, action)
+    grad_mu = (1.3 - mu) / sigma**2 * np.asarray(obs)  # eq. 13.19 (via μ = θ_μᵀx)
+    grad_sigma = ((1.3 - mu) ** 2 / sigma**2 - 1) * np.asarray(obs)  # eq. 13.20
+    np.testing.assert_allclose(score["mean"][:, 0], grad_mu, rtol=1e-5)
+    np.testing.assert_allclose(score["mean"][:, 1], grad_sigma, rtol=1e-5)
+
+
+@pytest.mark.parametrize("std", ["fixed", "state_independent", "state_dependent"])
+@pytest.mark.parametrize("mean", ["linear", "mlp"])
+def test_gaussian_policies_have_the_requested_sigma(mean, std):
+    policy = nets.GaussianPolicy(action_dim=2, mean=mean, std=std, initial_log_std=-0.5)
+    obs = jnp.ones(3)
+    params = policy.init(jax.random.PRNGKey(0), obs)
+    dist = policy.distribution(params, obs)
+    # An MLP's state-dependent ln σ starts at initial_log_std up to its small output layer.
+    rtol = 0.05 if (mean, std) == ("mlp", "state_dependent") else 1e-5
+    np.testing.assert_allclose(dist.stddev(), np.exp(-0.5), rtol=rtol)
+    grads = nets.score(policy, params, obs, jnp.array([0.4, -0.2]))
+    if std == "fixed":  # no gradient reaches a fixed σ
+        assert "log_std" not in params
+    if std == "state_independent":
+        assert np.all(np.asarray(grads["log_std"]) != 0)
+
+
+def test_mlp_softmax_starts_near_uniform_and_is_vmappable():
+    policy = nets.MLPSoftmax(num_actions=4, hidden_sizes=(16, 16))
+    obs = jax.random.normal(jax.random.PRNGKey(0), (32, 6))
+    params = policy.init(jax.random.PRNGKey(1), obs[0])
+    probs = nets.action_probabilities(policy, params, obs)
+    np.testing.assert_allclose(probs.sum(-1), 1.0, atol=1e-6)
+    assert float(jnp.max(jnp.abs(probs - 0.25))) < 0.05
+
+
+def test_observation_index_helpers():
+    assert int(nets.binary_index(jnp.array([1.0, 0.0, 1.0, 1.0]))) == 1 + 4 + 8
+    assert int(nets.argmax_index(jnp.array([0.0, 0.0, 1.0]))) == 2
+    values = nets.TabularValue(16, state_of=nets.binary_index)
+    w = values.init().at[13].set(2.5)
+    assert float(values.value(w, jnp.array([1.0, 0.0, 1.0, 1.0]))) == 2.5
+
+
+def test_bad_parameterisations_name_the_field():
+    with pytest.raises(ConfigError, match="num_actions"):
+        nets.LinearSoftmax(num_actions=0)
+    with pytest.raises(ConfigError, match="std"):
+        nets.GaussianPolicy(std="learned")
+    with pytest.raises(ConfigError, match="hidden_sizes"):
+        nets.MLPSoftmax(num_actions=2, hidden_sizes=(8, 0))
+    with pytest.raises(ConfigError, match="initial_theta"):
+        nets.ActionFeatureSoftmax(lambda o: jnp.eye(2), 2, initial_theta=(0.0,))
