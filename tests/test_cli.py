@@ -34,6 +34,8 @@ def test_solve_short_corridor_reaches_the_closed_form_optimum(tmp_path):
         (["solve", "--steps", "0"], "steps"),
         (["solve", "long-corridor"], "long-corridor"),
         (["train"], "train"),
+        (["experiment", "figure-99"], "figure-99"),
+        (["experiment", "gradient-bandit", "--runs", "1"], "runs"),
     ],
 )
 def test_bad_input_exits_2_with_one_message_and_no_traceback(args, message):
@@ -49,3 +51,13 @@ def test_few_steps_do_not_reach_the_optimum(tmp_path, capsys):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["final_right_probability"] < 0.2
     assert summary["final_start_value"] < -30
+
+
+def test_experiment_command_writes_its_three_files(tmp_path):
+    done = _pgax("experiment", "rock-paper-scissors", "--runs", "4", "--out", str(tmp_path))
+    assert done.returncode == 0, done.stderr
+    assert "self_play_average_kl_to_uniform" in done.stdout
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["runs"] == 4 and summary["experiment"] == "rock-paper-scissors"
+    assert (tmp_path / "rock-paper-scissors.png").read_bytes().startswith(b"\x89PNG")
+    assert (tmp_path / "curves.csv").read_text().startswith("curve,x,mean,stderr")

@@ -1,0 +1,113 @@
+"""The named experiments at their default sizes reproduce the published shapes and levels.
+
+These are the acceptance runs of `pgax experiment NAME`: each takes 10–45 s on 2 cores.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from pgax import experiments
+from pgax.errors import ConfigError
+from pgax.experiments.short_corridor import OPTIMAL_VALUE
+
+
+def _run(name, tmp_path, **kwargs):
+    summary = experiments.run(name, out=tmp_path, show_progress=False, **kwargs)
+    for file in (f"{name}.png", "curves.csv", "summary.json"):
+        assert (tmp_path / file).stat().st_size > 0, file
+    assert json.loads((tmp_path / "summary.json").read_text()) == json.loads(
+        json.dumps(summary))
+    return summary
+
+
+def _find(curves, *words):
+    (label,) = [label for label in curves if all(w in label for w in words)]
+    return curves[label]
+
+
+def test_gradient_bandit_reproduces_figure_2_5(tmp_path):
+    curves = _run("gradient-bandit", tmp_path)["curves"]
+    final = {label: c["final"] for label, c in curves.items()}
+    with_01 = _find(curves, "0.1", "with baseline")["final"]
+    with_04 = _find(curves, "0.4", "with baseline")["final"]
+    without_01 = _find(curves, "0.1", "without")["final"]
+    without_04 = _find(curves, "0.4", "without")["final"]
+    assert 80 <= with_01 <= 90, final  # the book: ≈ 85 %
+    assert with_01 > with_04 > max(without_01, without_04), final
+    assert without_04 < 30, final
+    lines = (tmp_path / "curves.csv").read_text().splitlines()
+    assert lines[0] == "curve,x,mean,stderr" and len(lines) == 1 + 4 * 1000
+
+
+def _check_corridor_level(summary, label_words):
+    (label,) = [lab for lab in summary["final_100_episode_mean"] if all(
+        w in lab for w in label_words)]
+    # A run whose π(right) collapsed to ≈ 0 (see short_corridor's docstring) is rare; the
+    # others must sit at the book's level, just under v*(s0) = −11.66.
+    assert summary["stuck_runs"][label] <= 2, summary["stuck_runs"]
+    level = summary["final_100_episode_mean_excluding_stuck"][label]
+    assert -13.5 <= level <= -11.6 + 0.5, (label, level)
+    if summary["stuck_runs"][label] == 0:
+        assert summary["final_100_episode_mean"][label] == pytest.approx(level)
+
+
+def test_short_corridor_reinforce_reproduces_figure_13_1(tmp_path):
+    summary = _run("short-corridor-reinforce", tmp_path)
+    _check_corridor_level(summary, ["2^-13"])
+    curves = summary["curves"]
+    assert -90 <= _find(curves, "2^-13")["first"] <= -40  # starts near v(ε-greedy left) = −82
+    # The smaller the step, the slower: at 1000 episodes α = 2^-14 is still clearly worse.
+    assert _find(curves, "2^-14")["final"] < _find(curves, "2^-13")["final"] - 1.0
+    assert summary["optimal_start_value"] == pytest.approx(OPTIMAL_VALUE)
+
+
+def test_short_corridor_baseline_reproduces_figure_13_2(tmp_path):
+    summary = _run("short-corridor-baseline", tmp_path)
+    _check_corridor_level(summary, ["REINFORCE α = 2^-13"])
+    _check_corridor_level(summary, ["baseline"])
+    first = summary["first_100_episode_mean"]
+    plain = first["REINFORCE α = 2^-13"]
+    (baseline_label,) = [label for label in first if "baseline" in label]
+    assert first[baseline_label] > plain + 10, first  # clearly better early
+
+
+def test_aliased_gridworld_learns_the_stochastic_policy(tmp_path):
+    summary = _run("aliased-gridworld", tmp_path)
+    assert (tmp_path / "policy.png").stat().st_size > 0
+    assert abs(summary["grey_prob_east"] - summary["grey_prob_west"]) < 0.05
+    assert 0.4 <= summary["grey_prob_east"] <= 0.55
+    assert abs(summary["grey_east_share"] - 0.5) < 0.05
+    assert summary["success_rate_stochastic_by_start_min"] > 0.95  # reaches $ from every cell
+    assert summary["success_rate_stochastic"] > 0.98
+    assert summary["success_rate_deterministic"] == pytest.approx(0.6)  # stuck from one side
+    assert summary["success_rate_epsilon_greedy"] < summary["success_rate_stochastic"] - 0.2
+    assert summary["mean_steps_stochastic"] < 6
+
+
+def test_rock_paper_scissors_self_play_and_exploiters(tmp_path):
+    summary = _run("rock-paper-scissors", tmp_path)
+    assert summary["self_play_average_kl_to_uniform"] < 0.05
+    assert summary["self_play_last_kl_to_uniform"] > 0.3
+    assert summary["self_play_last_kl_to_uniform"] > 10 * summary[
+        "self_play_average_kl_to_uniform"]
+    assert summary["exploiter_win_rate_vs_deterministic"] > 0.95
+    assert summary["exploiter_win_rate_vs_learned"] < 0.45
+    assert summary["fixed_opponent_final_prob_paper"] > 0.9  # the deterministic best response
+
+
+def test_gradient_free_search_reaches_the_optimum_on_reinforces_budget(tmp_path):
+    summary = _run("gradient-free", tmp_path)
+    finals = summary["final_exact_start_value"]
+    assert set(finals) == set(summary["curves"])
+    for label, value in finals.items():
+        assert value > -15.0, (label, value)  # from −82.1; optimum −11.66
+    assert np.isclose(summary["curves"][next(iter(finals))]["first"], -82.1, atol=30)
+
+
+def test_unknown_experiment_and_bad_runs_are_refused():
+    with pytest.raises(ConfigError, match="gradient-bandit"):
+        experiments.run("figure-99")
+    with pytest.raises(ConfigError, match="runs"):
+        experiments.run("gradient-bandit", runs=1)
