@@ -66,6 +66,20 @@ def _curve_from_returns(label, returns):
     return Curve.over_runs(label, np.arange(1, returns.shape[1] + 1), returns)
 
 
+def _curves(returns_by_label: dict) -> list[Curve]:
+    """One curve per learner over all runs, plus, where some runs collapsed, one over the
+    others — labelled as such, so the plot shows both the mean and what the mean hides."""
+    curves = []
+    for label, returns in returns_by_label.items():
+        curves.append(_curve_from_returns(label, returns))
+        healthy = returns[:, -100:].mean(axis=1) >= STUCK_BELOW
+        if 1 < healthy.sum() < len(healthy):
+            curves.append(_curve_from_returns(
+                f"{label} ({len(healthy) - healthy.sum()} stuck runs left out)",
+                returns[healthy]))
+    return curves
+
+
 def _corridor_extras(returns_by_label: dict, update: str, runs: int, episodes: int, seed: int):
     finals = {label: r[:, -100:].mean(axis=1) for label, r in returns_by_label.items()}
     return {
@@ -100,7 +114,7 @@ def run_reinforce(runs: int = 100, episodes: int = 1000, seed: int = 0, out=None
         label = f"REINFORCE α = 2^-{power}"
         learner = Reinforce(env, policy, ReinforceConfig(learning_rate=2.0**-power, update=update))
         returns[label] = _reinforce_runs(learner, runs, episodes, seed, label, show_progress)
-    curves = [_curve_from_returns(label, r) for label, r in returns.items()]
+    curves = _curves(returns)
     figure = _plot(curves, f"REINFORCE on the short corridor (S&B Fig 13.1), {runs} runs")
     extras = _corridor_extras(returns, update, runs, episodes, seed)
     return finish("short-corridor-reinforce", out, curves, figure, extras,
@@ -124,7 +138,7 @@ def run_baseline(runs: int = 100, episodes: int = 1000, seed: int = 0, out=None,
         "REINFORCE with baseline α_θ = 2^-9, α_w = 2^-6": _reinforce_runs(
             with_baseline, runs, episodes, seed, "with baseline", show_progress),
     }
-    curves = [_curve_from_returns(label, r) for label, r in returns.items()]
+    curves = _curves(returns)
     figure = _plot(curves, f"REINFORCE with baseline (S&B Fig 13.2), {runs} runs")
     extras = _corridor_extras(returns, update, runs, episodes, seed)
     return finish("short-corridor-baseline", out, curves, figure, extras,
