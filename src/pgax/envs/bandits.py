@@ -169,10 +169,6 @@ class ContinuousBandit(environment.Environment):
     def default_params(self) -> ContinuousBanditParams:
         return ContinuousBanditParams()
 
-    @property
-    def num_actions(self) -> int:
-        return 1
-
     def action_space(self, params=None):
         return spaces.Box(-10.0, 10.0, (1,), jnp.float32)
 

@@ -19,7 +19,7 @@ from pgax.envs import AliasedGridworld
 from pgax.envs.gridworld import EAST, NORTH, SOUTH, WEST
 from pgax.experiments._report import Curve, finish, new_figure, plot_curves
 from pgax.io.files import save_figure
-from pgax.io.progress import run_in_chunks
+from pgax.io.progress import run_vmapped
 from pgax.learners import Reinforce, ReinforceConfig
 from pgax.nets import TabularSoftmax, TabularValue, argmax_index, binary_index
 
@@ -96,9 +96,8 @@ def _learn(env, runs, episodes, seed, description, show, learning_rate, baseline
         gamma=float(params.discount), update="end_of_episode", max_steps=100), value=value)
     state = jax.vmap(learner.init, (0, None))(jax.random.split(jax.random.PRNGKey(seed), runs),
                                                params)
-    step = jax.jit(jax.vmap(learner.run, (0, None, None)), static_argnums=2)
-    state, metrics = run_in_chunks(lambda s, n: step(s, params, n), state, episodes,
-                                   max(1, episodes // 10), description, show=show)
+    state, metrics = run_vmapped(learner.run, state, params, episodes, 10, description,
+                                 show=show)
     probabilities = jax.vmap(lambda theta: jax.vmap(
         lambda obs: policy.distribution(theta, obs).probs)(env.observations(params)))(
         state.policy_params)

@@ -11,7 +11,7 @@ import numpy as np
 
 from pgax.envs import GaussianBandit, testbed_params
 from pgax.experiments._report import Curve, finish, new_figure, plot_curves
-from pgax.io.progress import run_in_chunks
+from pgax.io.progress import run_vmapped
 from pgax.learners import BanditConfig, BanditLearner
 from pgax.nets import TabularSoftmax
 
@@ -35,9 +35,8 @@ def run(runs: int = 2000, steps: int = 1000, seed: int = 0, out=None, show_progr
         learner = BanditLearner(env, policy, BanditConfig(
             learning_rate=alpha, baseline="average" if baseline else "none"))
         state = jax.vmap(learner.init)(run_keys, testbeds)
-        step = jax.jit(jax.vmap(learner.run, (0, 0, None)), static_argnums=2)
-        _, pulls = run_in_chunks(lambda s, n, step=step: step(s, testbeds, n), state, steps,
-                                 max(1, steps // 4), label(alpha, baseline), show=show_progress)
+        _, pulls = run_vmapped(learner.run, state, testbeds, steps, 4, label(alpha, baseline),
+                               params_axis=0, show=show_progress)
         optimal = np.asarray(pulls.actions) == best_arm[:, None]
         curves.append(Curve.over_runs(label(alpha, baseline), np.arange(1, steps + 1),
                                       100.0 * optimal))

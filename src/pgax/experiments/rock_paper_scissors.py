@@ -35,16 +35,19 @@ def kl_to_uniform(probs):
     return jnp.sum(jnp.where(probs > 0, probs * jnp.log(3.0 * probs), 0.0), axis=-1)
 
 
-def _policy():
-    return TabularSoftmax(1, 3, state_of=lambda obs: 0)
+def _game(opponent: str, rounds: int, learning_rate: float, baseline: str):
+    """The game, with one episode spanning all `rounds` (so the exploiter remembers them all),
+    and a softmax learner over the three moves."""
+    env = RockPaperScissors(opponent=opponent)
+    params = env.default_params.replace(max_steps_in_episode=rounds + 1)
+    policy = TabularSoftmax(1, 3, state_of=lambda obs: 0)
+    learner = BanditLearner(env, policy, BanditConfig(learning_rate=learning_rate,
+                                                      baseline=baseline))
+    return env, params, policy, learner
 
 
 def _self_play(runs, rounds, seed, learning_rate, show):
-    env = RockPaperScissors(opponent="self_play")
-    params = env.default_params.replace(max_steps_in_episode=rounds + 1)
-    policy = _policy()
-    learner = BanditLearner(env, policy, BanditConfig(learning_rate=learning_rate,
-                                                      baseline="none"))
+    env, params, policy, learner = _game("self_play", rounds, learning_rate, "none")
     observation = jnp.ones(1)
 
     def init(key):
@@ -85,11 +88,7 @@ def _self_play(runs, rounds, seed, learning_rate, show):
 
 def _against(opponent, runs, rounds, seed, learning_rate, show, deterministic=False):
     """Returns per-round (agent reward, opponent won) [runs, rounds] and final policies."""
-    env = RockPaperScissors(opponent=opponent)
-    params = env.default_params.replace(max_steps_in_episode=rounds + 1)
-    policy = _policy()
-    learner = BanditLearner(env, policy, BanditConfig(learning_rate=learning_rate,
-                                                      baseline="average"))
+    env, params, policy, learner = _game(opponent, rounds, learning_rate, "average")
     observation = jnp.ones(1)
 
     def init(key):

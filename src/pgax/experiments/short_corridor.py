@@ -23,7 +23,7 @@ import numpy as np
 
 from pgax.envs import ShortCorridor
 from pgax.experiments._report import Curve, finish, new_figure, plot_curves
-from pgax.io.progress import run_in_chunks
+from pgax.io.progress import run_vmapped
 from pgax.learners import (
     EvolutionStrategy,
     EvolutionStrategyConfig,
@@ -56,9 +56,8 @@ def _reinforce_runs(learner, runs, episodes, seed, description, show):
     env_params = learner.env.default_params
     state = jax.vmap(learner.init, (0, None))(jax.random.split(jax.random.PRNGKey(seed), runs),
                                                env_params)
-    step = jax.jit(jax.vmap(learner.run, (0, None, None)), static_argnums=2)
-    _, metrics = run_in_chunks(lambda s, n: step(s, env_params, n), state, episodes,
-                               max(1, episodes // 10), description, show=show)
+    _, metrics = run_vmapped(learner.run, state, env_params, episodes, 10, description,
+                             show=show)
     return np.asarray(metrics.returns)
 
 
@@ -155,13 +154,12 @@ def run_gradient_free(runs: int = 100, episodes: int = 1000, seed: int = 0, out=
     keys = jax.random.split(jax.random.PRNGKey(seed), runs)
     value_of = jax.jit(jax.vmap(lambda theta: exact_objective(env, policy, theta, env_params)))
 
-    def trace(learner, state, total, chunk, per_iteration, description):
-        step = jax.jit(jax.vmap(learner.run, (0, None, None)), static_argnums=2)
+    def trace(learner, state, total, chunks, per_iteration, description):
         points = [(0, np.asarray(value_of(state.policy_params)))]
-        run_in_chunks(lambda s, n: step(s, env_params, n), state, total, chunk, description,
-                      on_chunk=lambda s, done: points.append(
-                          (done * per_iteration, np.asarray(value_of(s.policy_params)))),
-                      show=show_progress)
+        run_vmapped(learner.run, state, env_params, total, chunks, description,
+                    on_chunk=lambda s, done: points.append(
+                        (done * per_iteration, np.asarray(value_of(s.policy_params)))),
+                    show=show_progress)
         x = np.array([p[0] for p in points])
         return x, np.stack([p[1] for p in points], axis=1)
 
@@ -171,14 +169,14 @@ def run_gradient_free(runs: int = 100, episodes: int = 1000, seed: int = 0, out=
     reinforce = Reinforce(env, policy, ReinforceConfig(learning_rate=2.0**-13,
                                                         update="end_of_episode"))
     state = jax.vmap(reinforce.init, (0, None))(keys, env_params)
-    x, values = trace(reinforce, state, episodes, max(1, episodes // 50), 1, "REINFORCE")
+    x, values = trace(reinforce, state, episodes, 50, 1, "REINFORCE")
     curves.append(Curve.over_runs("REINFORCE α = 2^-13", x, values))
 
     hill_fitness = SampledReturn(env, policy, episodes=10)
     hill = HillClimbing(hill_fitness, HillClimbingConfig(noise_std=0.5))
     iterations = max(1, episodes // (2 * hill_fitness.episodes))
     x, values = trace(hill, jax.vmap(hill.init, (0, None, 0))(keys, env_params, theta0),
-                      iterations, max(1, iterations // 25), 2 * hill_fitness.episodes,
+                      iterations, 25, 2 * hill_fitness.episodes,
                       "hill climbing")
     curves.append(Curve.over_runs("hill climbing (σ = 0.5, 10 episodes per fitness)", x, values))
 
@@ -187,7 +185,7 @@ def run_gradient_free(runs: int = 100, episodes: int = 1000, seed: int = 0, out=
     es = EvolutionStrategy(es_fitness, es_config)
     iterations = max(1, episodes // es_config.population)
     x, values = trace(es, jax.vmap(es.init, (0, None, 0))(keys, env_params, theta0),
-                      iterations, max(1, iterations // 25), es_config.population, "ES")
+                      iterations, 25, es_config.population, "ES")
     curves.append(Curve.over_runs("evolution strategy (n = 10, σ = 0.5, α = 0.5)", x, values))
 
     for curve in curves:

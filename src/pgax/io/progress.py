@@ -35,3 +35,13 @@ def run_in_chunks(step: Callable, state, total: int, chunk: int, description: st
             progress.update(task, completed=done)
     metrics = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *pieces)
     return state, metrics
+
+
+def run_vmapped(run: Callable, state, env_params, total: int, chunks: int, description: str,
+                params_axis: int | None = None, on_chunk: Callable | None = None,
+                show: bool = True):
+    """`run_in_chunks` for a learner's `run(state, env_params, n)`, vmapped over the runs in
+    `state` (and over `env_params` when `params_axis` is 0), in about `chunks` chunks."""
+    step = jax.jit(jax.vmap(run, (0, params_axis, None)), static_argnums=2)
+    return run_in_chunks(lambda s, n: step(s, env_params, n), state, total,
+                         max(1, total // chunks), description, on_chunk=on_chunk, show=show)

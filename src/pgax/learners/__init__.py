@@ -6,7 +6,13 @@ validated config, with `init(key, env_params, ...) -> state` and
 `jax.jit(jax.vmap(learner.run, ...))` trains many independent runs in one compiled program.
 """
 
-from pgax.learners._common import Episode, EpisodeMetrics, collect_episode, reward_to_go
+from pgax.learners._common import (
+    Episode,
+    EpisodeMetrics,
+    LearnerState,
+    collect_episode,
+    reward_to_go,
+)
 from pgax.learners.actor_critic import ActorCritic, ActorCriticConfig
 from pgax.learners.bandit import BanditConfig, BanditLearner, BanditState, Pulls
 from pgax.learners.gradient_free import (
@@ -21,7 +27,7 @@ from pgax.learners.gradient_free import (
     centered_ranks,
     exact_objective,
 )
-from pgax.learners.reinforce import LearnerState, Reinforce, ReinforceConfig
+from pgax.learners.reinforce import Reinforce, ReinforceConfig
 
 __all__ = [
     "ActorCritic",

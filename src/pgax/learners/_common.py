@@ -61,6 +61,14 @@ def sample_from_noise(distribution, noise):
     return distribution.sample(seed=noise)
 
 
+class LearnerState(NamedTuple):
+    """What an episodic learner carries between episodes."""
+
+    policy_params: object
+    value_params: object  # () when there is no baseline / critic
+    key: jax.Array
+
+
 class Episode(NamedTuple):
     """One episode padded to `max_steps`; entries at t >= length are zeros."""
 
@@ -84,12 +92,13 @@ def collect_episode(env, env_params, policy, policy_params, key, max_steps: int,
     """
     reset_key, key = jax.random.split(key)
     obs, env_state = env.reset(reset_key, env_params)
-    action0 = sample_action(policy, policy_params, obs, reset_key)
+    action_shape = jax.eval_shape(
+        lambda theta, o, k: sample_action(policy, theta, o, k), policy_params, obs, reset_key)
     num_chunks = -(-max_steps // chunk)
     padded = num_chunks * chunk
     buffers = (
         jnp.zeros((padded, *jnp.shape(obs)), jnp.result_type(obs)),
-        jnp.zeros((padded, *jnp.shape(action0)), jnp.result_type(action0)),
+        jnp.zeros((padded, *action_shape.shape), action_shape.dtype),
         jnp.zeros(padded, jnp.float32),
     )
 

@@ -22,13 +22,13 @@ import jax.numpy as jnp
 
 from pgax.learners._common import (
     EpisodeMetrics,
+    LearnerState,
     ascend,
     check_count,
     check_discount,
     check_step_size,
     sample_action,
 )
-from pgax.learners.reinforce import LearnerState
 from pgax.nets.policies import score
 
 
@@ -75,11 +75,14 @@ class ActorCritic:
                 t, _, _, total, discount_power, obs, env_state, theta, w, key = carry
                 key, action_key, step_key = jax.random.split(key, 3)
                 action = sample_action(self.policy, theta, obs, action_key)
-                next_obs, env_state, reward, terminated, truncated, info = self.env.step(
+                # step_env, not step: the loop ends with the episode, so an automatic reset
+                # would be wasted, and next_obs is the true last observation at a time limit.
+                next_obs, env_state, reward, terminated, _ = self.env.step_env(
                     step_key, env_state, action, env_params
                 )
+                truncated = self.env.is_truncated(env_state, env_params)
                 v, grad_v = jax.value_and_grad(self.value.value)(w, obs)
-                v_next = self.value.value(w, info["final_observation"])
+                v_next = self.value.value(w, next_obs)
                 target = reward + config.gamma * jnp.where(terminated, 0.0, v_next)
                 delta = jax.lax.stop_gradient(target) - v
                 w = ascend(w, grad_v, config.critic_learning_rate * delta)

@@ -111,7 +111,8 @@ class BanditLearner:
             key, reset_key, action_key, step_key = jax.random.split(state.key, 4)
             obs, env_state = self.env.reset(reset_key, env_params)
             action = sample_action(self.policy, state.policy_params, obs, action_key)
-            _, _, reward, _, _, _ = self.env.step(step_key, env_state, action, env_params)
+            # step_env: every pull is its own episode, so step's automatic reset is wasted.
+            reward = self.env.step_env(step_key, env_state, action, env_params)[2]
             state = self.update(state._replace(key=key), obs, action, reward)
             return state, Pulls(obs, action, reward)
 

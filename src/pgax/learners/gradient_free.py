@@ -121,19 +121,22 @@ def centered_ranks(values):
     return ranks / jnp.maximum(values.shape[0] - 1, 1) - 0.5
 
 
-@dataclasses.dataclass(frozen=True)
-class HillClimbing:
-    fitness: object
-    config: HillClimbingConfig = HillClimbingConfig()
+class _Search:
+    """Both searches start from given policy parameters (e.g. the corridor's π(right) = 0.05)."""
 
     def init(self, key, env_params, policy_params) -> SearchState:
         return SearchState(policy_params, key)
 
+
+@dataclasses.dataclass(frozen=True)
+class HillClimbing(_Search):
+    fitness: object
+    config: HillClimbingConfig = HillClimbingConfig()
+
     def run(self, state: SearchState, env_params, num_iterations: int):
         cost = 2 * self.fitness.episodes_per_evaluation
 
-        def iteration(carry, i):
-            state = carry
+        def iteration(state, i):
             key, noise_key, current_key, candidate_key = jax.random.split(state.key, 4)
             flat, unravel = ravel_pytree(state.policy_params)
             candidate = flat + self.config.noise_std * jax.random.normal(noise_key, flat.shape)
@@ -147,12 +150,9 @@ class HillClimbing:
 
 
 @dataclasses.dataclass(frozen=True)
-class EvolutionStrategy:
+class EvolutionStrategy(_Search):
     fitness: object
     config: EvolutionStrategyConfig = EvolutionStrategyConfig()
-
-    def init(self, key, env_params, policy_params) -> SearchState:
-        return SearchState(policy_params, key)
 
     def run(self, state: SearchState, env_params, num_iterations: int):
         config = self.config

@@ -22,7 +22,7 @@ gradient").
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal, NamedTuple
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -30,6 +30,7 @@ import jax.numpy as jnp
 from pgax.errors import ConfigError
 from pgax.learners._common import (
     EpisodeMetrics,
+    LearnerState,
     ascend,
     check_count,
     check_discount,
@@ -62,12 +63,6 @@ class ReinforceConfig:
             raise ConfigError(
                 f"update is {self.update!r}; it must be 'in_episode' or 'end_of_episode'."
             )
-
-
-class LearnerState(NamedTuple):
-    policy_params: object
-    value_params: object  # () when there is no baseline / critic
-    key: jax.Array
 
 
 @dataclasses.dataclass(frozen=True)
