@@ -5,19 +5,22 @@ functions; `pgax.mdp` computes exact objectives and exact policy gradients of ta
 the ground truth every estimator is tested against; `pgax.envs` holds JAX-native environments
 with gymnax's interface and, where one exists, their exact `TabularMDP`; `pgax.nets` holds the
 policy and value parameterisations; `pgax.learners` the classic learners (gradient bandit,
-REINFORCE, one-step actor-critic, hill climbing, ES); `pgax.experiments` the lecture's and the
+REINFORCE, one-step actor-critic, hill climbing, ES); `pgax.agents` the deep agents (PPO, A2C,
+REINFORCE with a learned baseline) on one shared actor-critic path; `pgax.runners` the compiled
+runner; `pgax.train` the one-call entry point; `pgax.experiments` the lecture's and the
 textbook's figures, reproducible by name.
 """
 
 from importlib.metadata import PackageNotFoundError, version
 
-from pgax import core, envs, errors, learners, mdp, nets
-from pgax.errors import CheckpointError, ConfigError
+from pgax import agents, core, envs, errors, learners, mdp, nets, runners
+from pgax.api import Run, train
+from pgax.errors import CheckpointError, ConfigError, TrainingError
 
 try:
     __version__ = version("pgax")
 except PackageNotFoundError:  # running from a source tree that was never installed
     __version__ = "0.0.0+unknown"
 
-__all__ = ["CheckpointError", "ConfigError", "__version__", "core", "envs", "errors", "learners",
-           "mdp", "nets"]
+__all__ = ["CheckpointError", "ConfigError", "Run", "TrainingError", "__version__", "agents",
+           "core", "envs", "errors", "learners", "mdp", "nets", "runners", "train"]

@@ -1,5 +1,6 @@
 """The `pgax` command line.
 
+    pgax train ALGO [--env ID] [--steps N] [--seeds K] [--out DIR] [--learning-rate A] ...
     pgax solve [short-corridor] [--steps N] [--learning-rate A] [--out DIR]
     pgax experiment NAME [--runs N] [--out DIR] [--seed S]
 
@@ -48,6 +49,97 @@ class Solve:
                 f"--initial-right-probability is {self.initial_right_probability}; it must be "
                 "strictly between 0 and 1."
             )
+
+
+@dataclasses.dataclass(frozen=True)
+class Train:
+    """Train a deep agent on a JAX-native environment, the whole loop compiled, seeds vmapped.
+    Writes results.json, metrics.csv and learning_curve.png to --out and prints a table.
+    Hyper-parameters left unset take the algorithm's defaults (see docs/agents.md)."""
+
+    algo: tyro.conf.Positional[Literal["ppo", "a2c", "reinforce"]]
+    """the algorithm: ppo (clipped surrogate), a2c (n-step advantage actor-critic), reinforce
+    (Monte-Carlo returns with a learned baseline)"""
+    env: str = "CartPole-v1"
+    """environment id: a pgax environment or any gymnax id (CartPole-v1, Acrobot-v1,
+    Pendulum-v1, MountainCarContinuous-v0, Breakout-MinAtar, ...)"""
+    steps: int = 300_000
+    """environment steps per seed"""
+    seeds: int = 3
+    """independent runs, vmapped in one compiled program"""
+    seed: int = 0
+    """seed of the first run's key; the same seed gives the same parameters"""
+    out: Path | None = None
+    """output directory (default: runs/ALGO-ENV)"""
+    evals: int = 10
+    """evaluations during training (each after a compiled chunk of training)"""
+    eval_episodes: int = 16
+    """greedy evaluation episodes per seed at each evaluation"""
+    num_envs: int | None = None
+    """parallel environments per seed"""
+    rollout_length: int | None = None
+    """steps per environment in each rollout"""
+    epochs: int | None = None
+    """passes over each rollout"""
+    minibatches: int | None = None
+    """minibatches per epoch"""
+    learning_rate: float | None = None
+    """optimiser step size"""
+    gamma: float | None = None
+    """discount factor γ"""
+    gae_lambda: float | None = None
+    """GAE λ (1 gives n-step / Monte-Carlo advantages)"""
+    clip_eps: float | None = None
+    """PPO clip ε"""
+    entropy_coef: float | None = None
+    """entropy bonus coefficient"""
+    value_coef: float | None = None
+    """value-loss coefficient"""
+    hidden_sizes: tuple[int, ...] | None = None
+    """hidden layer sizes of the MLP torso(s)"""
+    normalize_observations: bool | None = None
+    """keep running observation statistics in the agent state and normalise with them"""
+    normalize_rewards: bool | None = None
+    """scale rewards by the running std of the discounted return"""
+    torso: Literal["mlp", "nature_cnn", "minatar_cnn"] | None = None
+    """network torso (CNNs need image observations)"""
+    progress: bool = True
+    """show a progress bar"""
+
+    def overrides(self) -> dict:
+        names = ("num_envs", "rollout_length", "epochs", "minibatches", "learning_rate", "gamma",
+                 "gae_lambda", "clip_eps", "entropy_coef", "value_coef", "hidden_sizes",
+                 "normalize_observations", "normalize_rewards", "torso")
+        return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
+
+
+def run_train(config: Train) -> dict:
+    from rich.console import Console
+    from rich.table import Table
+
+    from pgax.api import train
+
+    run = train(config.algo, config.env, config.steps, config.seeds, seed=config.seed,
+                evals=config.evals, eval_episodes=config.eval_episodes,
+                progress=config.progress, **config.overrides())
+    out = config.out if config.out is not None else Path("runs") / f"{config.algo}-{config.env}"
+    run.save(out)
+    summary = run.summary()
+    table = Table(title=f"{config.algo} on {run.env}: {summary['steps']:,} steps × {run.runs} runs")
+    table.add_column("seed", justify="right")
+    table.add_column("eval return (greedy)", justify="right")
+    for index, value in enumerate(summary["eval_return_per_seed"]):
+        table.add_row(str(index), f"{value:.1f}")
+    table.add_row("mean ± std",
+                  f"{summary['eval_return_mean']:.1f} ± {summary['eval_return_std']:.1f}")
+    console = Console()
+    console.print(table)
+    console.print(
+        f"compile {summary['compile_s']:.1f} s, train {summary['train_s']:.1f} s, "
+        f"{summary['steps_per_second']:,.0f} steps/s over all runs, wall clock "
+        f"{summary['wall_clock_s']:.1f} s; wrote {out}/results.json, metrics.csv, "
+        "learning_curve.png")
+    return summary
 
 
 EXPERIMENT_NAMES = Literal[
@@ -194,7 +286,7 @@ def _plot_corridor(path: Path, history, best_p: float, best_value: float) -> Non
     write_atomic(path, buffer.getvalue())
 
 
-COMMANDS = {"solve": Solve, "experiment": Experiment}
+COMMANDS = {"train": Train, "solve": Solve, "experiment": Experiment}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -204,7 +296,9 @@ def main(argv: list[str] | None = None) -> int:
             COMMANDS, args=argv, prog="pgax",
             description="pgax: policy-gradient and actor-critic reinforcement learning on JAX.",
         )
-        if isinstance(config, Solve):
+        if isinstance(config, Train):
+            run_train(config)
+        elif isinstance(config, Solve):
             run_solve(config)
         elif isinstance(config, Experiment):
             run_experiment(config)

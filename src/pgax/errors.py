@@ -17,3 +17,7 @@ class ConfigError(PgaxError, ValueError):
 class CheckpointError(PgaxError):
     """A checkpoint that is missing, corrupt, or was written by something other than pgax."""
 
+
+
+class TrainingError(PgaxError):
+    """Training that cannot go on: a loss or parameter became NaN or infinite."""

@@ -23,6 +23,7 @@ from pgax.envs.base import TabularEnvironment
 from pgax.envs.corridor import ShortCorridor
 from pgax.envs.games import PAYOFF, GameParams, RockPaperScissors, best_response
 from pgax.envs.gridworld import AliasedGridworld
+from pgax.envs.spec import action_spec, gymnax_ids, make_gymnax, observation_shape
 from pgax.errors import ConfigError
 
 REGISTRY: dict[str, Callable[..., object]] = {
@@ -40,14 +41,19 @@ REGISTRY: dict[str, Callable[..., object]] = {
 
 
 def make(name: str, **kwargs):
-    """Create a pgax environment by name; returns (env, env.default_params)."""
-    if name not in REGISTRY:
-        raise ConfigError(
-            f"environment {name!r} is not a pgax environment; choose one of "
-            f"{', '.join(sorted(REGISTRY))}."
-        )
-    env = REGISTRY[name](**kwargs)
-    return env, env.default_params
+    """Create an environment by name; returns (env, env.default_params).
+
+    pgax's own environments come first, then every id in gymnax's registry.
+    """
+    if name in REGISTRY:
+        env = REGISTRY[name](**kwargs)
+        return env, env.default_params
+    if name in gymnax_ids():
+        return make_gymnax(name, **kwargs)
+    raise ConfigError(
+        f"environment {name!r} is not known; choose a pgax environment "
+        f"({', '.join(sorted(REGISTRY))}) or a gymnax one ({', '.join(gymnax_ids())})."
+    )
 
 
 __all__ = [
@@ -64,7 +70,10 @@ __all__ = [
     "RockPaperScissors",
     "ShortCorridor",
     "TabularEnvironment",
+    "action_spec",
     "best_response",
+    "gymnax_ids",
     "make",
+    "observation_shape",
     "testbed_params",
 ]

@@ -1,0 +1,364 @@
+"""The one actor-critic code path that A2C, REINFORCE-with-baseline and PPO share.
+
+An agent is a frozen `ActorCriticConfig` plus pure functions (DESIGN.md, "agents"):
+
+    agent = ActorCriticAgent(config, action_spec, observation_shape)
+    state = agent.init(key, total_iterations)
+    action, extras = agent.act(state, observations, noise)
+    state, metrics = agent.update(state, batch, key)
+
+The update, for a rollout of T steps from B environments (Lecture 6, "advantage actor-critic";
+Schulman et al. 2016 and 2017):
+
+1. v(S_{t+1}) of every *true* next observation, so a time-limit cut bootstraps instead of
+   ending the return (DESIGN.md conventions);
+2. advantages A_t by GAE(λ) (`returns="gae"`; λ = 1 over the rollout is A2C's n-step return)
+   or the Monte-Carlo return minus the baseline (`returns="monte_carlo"`: only steps whose
+   episode ends inside the rollout are used, so every G_t is a full return), and value targets
+   G_t = A_t + v(S_t);
+3. `epochs` passes over the batch in `minibatches` shuffled minibatches, each one gradient step
+   on  L = L_π + c_v L_v − c_H H[π],  with
+   L_π = −mean(sg(A) ln π(A|S))                 (`surrogate="log_prob"`, A2C / REINFORCE), or
+   L_π = −mean(min(r A, clip(r, 1±ε) A))         (`surrogate="ratio"`, PPO; ε=None: −mean(r A)),
+   r = π(A|S)/π_old(A|S). At r = 1 the gradients of the two surrogates are equal, which is why
+   PPO with one epoch, one minibatch and no clipping performs exactly A2C's update
+   (Huang et al. 2022, arXiv 2205.09123).
+
+Numeric hyper-parameters that may differ between vmapped runs (a sweep) live in the state
+(`Hyper`), not in the static config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from pgax.core.losses import entropy_loss, policy_gradient_loss, ppo_clip_loss, td_value_loss
+from pgax.core.normalization import RunningMeanStd, running_mean_std
+from pgax.core.returns import gae
+from pgax.errors import ConfigError
+from pgax.nets.networks import (
+    ActionSpec,
+    ActorCriticNetwork,
+    NetworkConfig,
+    action_distribution,
+)
+
+SWEEPABLE = ("learning_rate", "gamma", "gae_lambda", "entropy_coef", "value_coef")
+
+
+def _positive_int(name, value):
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise ConfigError(f"{name} is {value!r}; it must be an integer >= 1.")
+
+
+def _positive(name, value, allow_none=False):
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
+            value) or value <= 0:
+        allowed = "a finite number > 0" + (" or None" if allow_none else "")
+        raise ConfigError(f"{name} is {value!r}; it must be {allowed}.")
+
+
+def _unit(name, value):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
+        raise ConfigError(f"{name} is {value!r}; it must be a number in [0, 1].")
+
+
+def _non_negative(name, value):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
+            value) or value < 0:
+        raise ConfigError(f"{name} is {value!r}; it must be a finite number >= 0.")
+
+
+def _choice(name, value, allowed):
+    if value not in allowed:
+        raise ConfigError(
+            f"{name} is {value!r}; it must be one of {', '.join(repr(a) for a in allowed)}.")
+
+
+@dataclasses.dataclass(frozen=True)
+class ActorCriticConfig(NetworkConfig):
+    """Every hyper-parameter of the shared actor-critic path (PPO's defaults for CartPole);
+    the network's fields (torso, hidden_sizes, activation, shared_torso, std,
+    initial_log_std) come from NetworkConfig, so all of them are flat overrides."""
+
+    num_envs: int = 16
+    rollout_length: int = 128
+    epochs: int = 4
+    minibatches: int = 4
+    learning_rate: float = 2.5e-4
+    anneal_lr: bool = True
+    optimizer: Literal["adam", "rmsprop"] = "adam"
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    returns: Literal["gae", "monte_carlo"] = "gae"
+    surrogate: Literal["ratio", "log_prob"] = "ratio"
+    clip_eps: float | None = 0.2
+    value_clip_eps: float | None = None
+    normalize_advantages: bool = True
+    entropy_coef: float = 0.01
+    value_coef: float = 0.5
+    max_grad_norm: float | None = 0.5
+    normalize_observations: bool = False
+    normalize_rewards: bool = False
+
+    def __post_init__(self):
+        super().__post_init__()
+        for name in ("num_envs", "rollout_length", "epochs", "minibatches"):
+            _positive_int(name, getattr(self, name))
+        _positive("learning_rate", self.learning_rate)
+        _unit("gamma", self.gamma)
+        _unit("gae_lambda", self.gae_lambda)
+        _choice("optimizer", self.optimizer, ("adam", "rmsprop"))
+        _choice("returns", self.returns, ("gae", "monte_carlo"))
+        _choice("surrogate", self.surrogate, ("ratio", "log_prob"))
+        _positive("clip_eps", self.clip_eps, allow_none=True)
+        _positive("value_clip_eps", self.value_clip_eps, allow_none=True)
+        _positive("max_grad_norm", self.max_grad_norm, allow_none=True)
+        _non_negative("entropy_coef", self.entropy_coef)
+        _non_negative("value_coef", self.value_coef)
+        if self.surrogate == "log_prob" and self.clip_eps is not None:
+            raise ConfigError(
+                f"clip_eps is {self.clip_eps!r} with surrogate='log_prob'; clipping acts on the "
+                "probability ratio, so it needs surrogate='ratio' (or set clip_eps=None).")
+        batch = self.num_envs * self.rollout_length
+        if batch % self.minibatches:
+            raise ConfigError(
+                f"minibatches is {self.minibatches}; it must divide num_envs × rollout_length "
+                f"= {batch} so that every minibatch has the same size.")
+
+    @property
+    def network(self) -> NetworkConfig:
+        return NetworkConfig(self.torso, self.hidden_sizes, self.activation, self.shared_torso,
+                             self.std, self.initial_log_std)
+
+    @property
+    def steps_per_iteration(self) -> int:
+        return self.num_envs * self.rollout_length
+
+    @property
+    def hyper(self) -> dict[str, float]:
+        return {name: float(getattr(self, name)) for name in SWEEPABLE}
+
+
+class Hyper(NamedTuple):
+    """Per-run numeric hyper-parameters (arrays, so runs with different values vmap together)."""
+
+    learning_rate: jax.Array
+    gamma: jax.Array
+    gae_lambda: jax.Array
+    entropy_coef: jax.Array
+    value_coef: jax.Array
+    total_updates: jax.Array
+
+
+class AgentState(NamedTuple):
+    params: object
+    opt_state: object
+    observation_stats: RunningMeanStd
+    return_stats: RunningMeanStd
+    updates: jax.Array  # gradient steps taken so far
+    hyper: Hyper
+
+
+class Batch(NamedTuple):
+    """A rollout, time-major [T, B, ...]; observations already normalised as the agent saw them."""
+
+    observations: jax.Array
+    actions: jax.Array
+    log_probs: jax.Array
+    values: jax.Array
+    rewards: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    next_observations: jax.Array  # the true S_{t+1}, before any automatic reset
+
+
+def complete_episode_mask(terminated, truncated):
+    """1 where the step's episode ends (terminates or is cut) at or after it, inside the rollout.
+
+    m_t = max(d_t, m_{t+1}) with m_T = 0: a reverse cumulative "or" of the episode ends, so a
+    Monte-Carlo return G_t is used only when all of it was observed.
+    """
+    ends = jnp.logical_or(terminated, truncated).astype(jnp.float32)
+    return jax.lax.cummax(ends, axis=0, reverse=True)
+
+
+def explained_variance(values, targets):
+    """1 − Var[G − v]/Var[G]: 1 for a perfect critic, 0 for a constant one."""
+    var = jnp.var(targets)
+    return jnp.where(var > 0, 1.0 - jnp.var(targets - values) / var, jnp.nan)
+
+
+@dataclasses.dataclass(frozen=True)
+class ActorCriticAgent:
+    config: ActorCriticConfig
+    action_spec: ActionSpec
+    observation_shape: tuple[int, ...]
+
+    @property
+    def network(self) -> ActorCriticNetwork:
+        return ActorCriticNetwork(self.config.network, self.action_spec,
+                                  len(self.observation_shape))
+
+    def _base_optimizer(self) -> optax.GradientTransformation:
+        # eps=1e-5 as in the PPO and A2C reference implementations (Huang et al. 2022, detail 3).
+        if self.config.optimizer == "adam":
+            return optax.scale_by_adam(eps=1e-5)
+        return optax.scale_by_rms(decay=0.99, eps=1e-5)
+
+    def updates_per_iteration(self) -> int:
+        return self.config.epochs * self.config.minibatches
+
+    def init(self, key, total_iterations: int, hyper: dict | None = None) -> AgentState:
+        observation = jnp.zeros((1, *self.observation_shape), jnp.float32)
+        params = self.network.init(key, observation)
+        values = dict(self.config.hyper, **(hyper or {}))
+        total = total_iterations * self.updates_per_iteration()
+        return AgentState(
+            params=params,
+            opt_state=self._base_optimizer().init(params),
+            observation_stats=running_mean_std(self.observation_shape),
+            return_stats=running_mean_std(),
+            updates=jnp.zeros((), jnp.int32),
+            hyper=Hyper(**{k: jnp.asarray(values[k], jnp.float32) for k in SWEEPABLE},
+                        total_updates=jnp.asarray(total, jnp.float32)),
+        )
+
+    def policy_outputs(self, params, observations):
+        return self.network.apply(params, observations)
+
+    def distribution(self, outputs):
+        return action_distribution(self.action_spec, outputs, self.config.std != "fixed")
+
+    def act(self, state: AgentState, observations, noise):
+        """Sample A ~ π(·|S) from pre-drawn noise (Gumbel for softmax, N(0, 1) for Gaussian)."""
+        outputs, values = self.policy_outputs(state.params, observations)
+        if self.action_spec.discrete:
+            # Gumbel-max: argmax_a(h(s, a) + g_a) is an exact draw from softmax(h) (Gumbel 1954).
+            actions = jnp.argmax(outputs + noise, axis=-1)
+        else:
+            mean, log_std = jnp.split(outputs, 2, axis=-1)
+            actions = mean + jnp.exp(log_std) * noise
+        log_probs = self.distribution(outputs).log_prob(actions)
+        return actions, log_probs, values
+
+    def action_noise(self, key, shape: tuple[int, ...]):
+        """The randomness for a rollout's actions, [*shape, A], drawn in one call."""
+        if self.action_spec.discrete:
+            return jax.random.gumbel(key, (*shape, self.action_spec.num_actions))
+        return jax.random.normal(key, (*shape, self.action_spec.action_dim))
+
+    # ---- the update -------------------------------------------------------------------------
+
+    def advantages(self, state: AgentState, batch: Batch):
+        """(A_t, G_t, weights): advantages, value targets and per-step sample weights."""
+        network = self.network
+        flat = batch.next_observations.reshape((-1, *self.observation_shape))
+        next_values = network.apply(state.params, flat, method=network.value)
+        next_values = jax.lax.stop_gradient(next_values.reshape(batch.rewards.shape))
+        hyper = state.hyper
+        discounts = hyper.gamma * (1.0 - batch.terminated.astype(jnp.float32))
+        lam = 1.0 if self.config.returns == "monte_carlo" else hyper.gae_lambda
+        advantages = gae(batch.rewards, discounts, batch.values, next_values, lam,
+                         truncated=batch.truncated.astype(jnp.float32))
+        targets = advantages + batch.values
+        if self.config.returns == "monte_carlo":
+            mask = complete_episode_mask(batch.terminated, batch.truncated)
+        else:
+            mask = jnp.ones_like(advantages)
+        return advantages, targets, mask
+
+    def loss(self, params, hyper: Hyper, minibatch):
+        observations, actions, old_log_probs, old_values, advantages, targets, weights = minibatch
+        outputs, values = self.policy_outputs(params, observations)
+        dist = self.distribution(outputs)
+        log_probs = dist.log_prob(actions)
+        # weights sum to the minibatch size, so every weighted mean is a mean over used samples.
+        weights = weights * weights.size / jnp.maximum(jnp.sum(weights), 1.0)
+        if self.config.normalize_advantages:
+            mean = jnp.mean(advantages * weights)
+            std = jnp.sqrt(jnp.mean(weights * (advantages - mean) ** 2))
+            advantages = (advantages - mean) / (std + 1e-8)
+        log_ratio = log_probs - old_log_probs
+        ratio = jnp.exp(log_ratio)
+        if self.config.surrogate == "log_prob":
+            policy_loss = policy_gradient_loss(log_probs, advantages, weights)
+        elif self.config.clip_eps is None:
+            policy_loss = -jnp.mean(weights * ratio * jax.lax.stop_gradient(advantages))
+        else:
+            policy_loss = ppo_clip_loss(ratio, advantages, self.config.clip_eps, weights)
+        if self.config.value_clip_eps is None:
+            value_loss = td_value_loss(values, targets, weights)
+        else:
+            eps = self.config.value_clip_eps
+            clipped = old_values + jnp.clip(values - old_values, -eps, eps)
+            value_loss = 0.5 * jnp.mean(weights * jnp.maximum(
+                (values - targets) ** 2, (clipped - jax.lax.stop_gradient(targets)) ** 2))
+        entropy = dist.entropy()
+        total = (policy_loss + hyper.value_coef * value_loss
+                 + hyper.entropy_coef * entropy_loss(entropy, weights))
+        metrics = {
+            "policy_loss": policy_loss,
+            "value_loss": value_loss,
+            "entropy": jnp.mean(weights * entropy),
+            # KL(π_old‖π) ≈ E[(r − 1) − ln r] (Schulman's unbiased, non-negative estimator).
+            "approx_kl": jnp.mean(weights * ((ratio - 1.0) - log_ratio)),
+            "clip_fraction": (jnp.mean(weights * (jnp.abs(ratio - 1.0) > self.config.clip_eps))
+                              if self.config.clip_eps is not None else jnp.zeros(())),
+        }
+        return total, metrics
+
+    def learning_rate(self, state: AgentState):
+        if not self.config.anneal_lr:
+            return state.hyper.learning_rate
+        fraction = 1.0 - state.updates.astype(jnp.float32) / state.hyper.total_updates
+        return state.hyper.learning_rate * jnp.maximum(fraction, 0.0)
+
+    def gradient_step(self, state: AgentState, minibatch):
+        grads, metrics = jax.grad(self.loss, has_aux=True)(state.params, state.hyper, minibatch)
+        grad_norm = optax.global_norm(grads)
+        if self.config.max_grad_norm is not None:
+            scale = jnp.minimum(1.0, self.config.max_grad_norm / (grad_norm + 1e-6))
+            grads = jax.tree.map(lambda g: g * scale, grads)
+        directions, opt_state = self._base_optimizer().update(grads, state.opt_state, state.params)
+        step_size = self.learning_rate(state)
+        params = jax.tree.map(lambda p, d: p - step_size * d, state.params, directions)
+        metrics = dict(metrics, grad_norm=grad_norm)
+        state = state._replace(params=params, opt_state=opt_state, updates=state.updates + 1)
+        return state, metrics
+
+    def update(self, state: AgentState, batch: Batch, key):
+        """`epochs` × `minibatches` gradient steps on one rollout; returns (state, metrics)."""
+        advantages, targets, weights = self.advantages(state, batch)
+        size = batch.rewards.size
+        flat = tuple(x.reshape((size, *x.shape[2:])) for x in (
+            batch.observations, batch.actions, batch.log_probs, batch.values,
+            advantages, targets, weights))
+        minibatches = self.config.minibatches
+
+        def epoch(state, order):
+            shuffled = tuple(x[order].reshape((minibatches, -1, *x.shape[1:])) for x in flat)
+            return jax.lax.scan(self.gradient_step, state, shuffled)
+
+        epochs = self.config.epochs
+        if minibatches > 1:
+            # One sort of random bits per epoch, all epochs in one op: a uniform permutation
+            # (ties have probability ~n²/2³³), several times cheaper on a CPU than
+            # jax.random.permutation's repeated sorting rounds.
+            bits = jax.random.bits(key, (epochs, size), jnp.uint32)
+            orders = jnp.argsort(bits, axis=-1)
+        else:
+            orders = jnp.broadcast_to(jnp.arange(size), (epochs, size))
+        state, metrics = jax.lax.scan(epoch, state, orders)
+        metrics = jax.tree.map(jnp.mean, metrics)
+        metrics["explained_variance"] = explained_variance(batch.values, targets)
+        metrics["learning_rate"] = self.learning_rate(state)
+        return state, metrics

@@ -1,0 +1,295 @@
+"""`pgax.train`: one call from an algorithm name and an environment id to a trained, evaluated run.
+
+    run = pgax.train("ppo", "CartPole-v1", steps=300_000, seeds=3)
+    run.eval_return_mean, run.steps_per_second
+    run.save("runs/ppo-cartpole")        # results.json, metrics.csv, learning_curve.png
+
+Seeds (and, with `sweep`, hyper-parameter values) are vmapped: every run is one lane of one
+compiled program. Training proceeds in `evals` chunks, each one compiled call that trains and
+then evaluates; between chunks the host streams the metrics and updates the progress bar.
+A persistent XLA compilation cache (PGAX_CACHE_DIR, default ~/.cache/pgax/xla; set it to an
+empty string to switch it off) lets a second run of the same configuration skip compilation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pgax import envs
+from pgax.agents import SWEEPABLE, ActorCriticAgent, ActorCriticConfig, make_config
+from pgax.errors import ConfigError, TrainingError
+from pgax.runners.compiled import CompiledRunner
+
+_CACHE_READY = False
+
+
+def enable_compilation_cache() -> str | None:
+    """Point JAX's persistent compilation cache at PGAX_CACHE_DIR (default ~/.cache/pgax/xla)."""
+    global _CACHE_READY
+    directory = os.environ.get("PGAX_CACHE_DIR", str(Path.home() / ".cache" / "pgax" / "xla"))
+    if not directory:
+        return None
+    if not _CACHE_READY:
+        if jax.config.jax_compilation_cache_dir is None:
+            jax.config.update("jax_compilation_cache_dir", directory)
+        # Small programs compile in about a second: cache all of them.
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+        _CACHE_READY = True
+    return jax.config.jax_compilation_cache_dir
+
+
+@dataclasses.dataclass
+class Run:
+    """A finished training run: per-iteration metrics and evaluations for every seed."""
+
+    algo: str
+    env: str
+    config: ActorCriticConfig
+    seeds: int
+    sweep: dict[str, list[float]]
+    steps: int  # environment steps per run
+    metrics: dict[str, np.ndarray]  # name -> [iterations, runs]
+    eval_steps: np.ndarray  # [evals]
+    eval_returns: np.ndarray  # [evals, runs, episodes]
+    wall_clock_s: float
+    compile_s: float
+    train_s: float
+    final_state: object = dataclasses.field(repr=False, default=None)
+    solved_at_s: float | None = None
+
+    @property
+    def runs(self) -> int:
+        return self.eval_returns.shape[1]
+
+    @property
+    def steps_per_second(self) -> float:
+        """Environment steps of all runs per second of training (compilation excluded)."""
+        done = self.eval_steps[-1] if len(self.eval_steps) else 0
+        return float(done * self.runs / self.train_s) if self.train_s > 0 else float("nan")
+
+    @property
+    def eval_return_per_seed(self) -> list[float]:
+        return [float(x) for x in self.eval_returns[-1].mean(axis=-1)]
+
+    @property
+    def eval_return_mean(self) -> float:
+        return float(np.mean(self.eval_return_per_seed))
+
+    @property
+    def eval_return_std(self) -> float:
+        return float(np.std(self.eval_return_per_seed))
+
+    def summary(self) -> dict:
+        return {
+            "algo": self.algo,
+            "env": self.env,
+            "steps": int(self.eval_steps[-1]) if len(self.eval_steps) else 0,
+            "seeds": self.seeds,
+            "sweep": self.sweep,
+            "eval_return_per_seed": self.eval_return_per_seed,
+            "eval_return_mean": self.eval_return_mean,
+            "eval_return_std": self.eval_return_std,
+            "eval_episodes": int(self.eval_returns.shape[-1]),
+            "wall_clock_s": self.wall_clock_s,
+            "compile_s": self.compile_s,
+            "train_s": self.train_s,
+            "steps_per_second": self.steps_per_second,
+            "solved_at_s": self.solved_at_s,
+            "config": dataclasses.asdict(self.config),
+        }
+
+    def save(self, out) -> Path:
+        """Write results.json, metrics.csv and learning_curve.png to `out` (atomically)."""
+        from pgax.io.files import write_csv, write_json
+        from pgax.io.plots import learning_curve
+
+        out = Path(out)
+        write_json(out / "results.json", self.summary())
+        names = sorted(self.metrics)
+        per_iteration = self.config.steps_per_iteration
+        rows = []
+        for i in range(next(iter(self.metrics.values())).shape[0]):
+            for r in range(self.runs):
+                rows.append([(i + 1) * per_iteration, r] + [float(self.metrics[n][i, r])
+                                                            for n in names])
+        write_csv(out / "metrics.csv", ["steps", "run", *names], rows)
+        learning_curve(self, out / "learning_curve.png")
+        return out
+
+
+def _check_steps(steps, per_iteration: int) -> int:
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < per_iteration:
+        raise ConfigError(
+            f"steps is {steps!r}; it must be an integer >= num_envs × rollout_length = "
+            f"{per_iteration} (one rollout).")
+    return math.ceil(steps / per_iteration)
+
+
+def _check_sweep(sweep) -> dict[str, list[float]]:
+    sweep = dict(sweep or {})
+    for name, values in sweep.items():
+        if name not in SWEEPABLE:
+            raise ConfigError(
+                f"sweep names {name!r}; the hyper-parameters that can be swept in one compiled "
+                f"run are {', '.join(SWEEPABLE)}.")
+        values = [float(v) for v in values]
+        if not values:
+            raise ConfigError(f"sweep gives no values for {name!r}; give at least one.")
+    lengths = {len(v) for v in sweep.values()}
+    if len(lengths) > 1:
+        raise ConfigError("sweep lists have different lengths; give the same number of values "
+                          "for every swept hyper-parameter (they are zipped, not crossed).")
+    return {k: [float(v) for v in vs] for k, vs in sweep.items()}
+
+
+def make_runner(algo: str, env_id, config: ActorCriticConfig | None = None, **overrides):
+    """(CompiledRunner, env id) for `algo` on `env_id` (a name, or an (env, params) pair)."""
+    config = config if config is not None else make_config(algo, **overrides)
+    if isinstance(env_id, str):
+        env, env_params = envs.make(env_id)
+        name = env_id
+    else:
+        env, env_params = env_id
+        name = getattr(env, "name", type(env).__name__)
+    spec = envs.action_spec(env, env_params)
+    shape = envs.observation_shape(env, env_params)
+    if config.torso != "mlp" and len(shape) != 3:
+        raise ConfigError(
+            f"torso is {config.torso!r}, which needs image observations [H, W, C]; {name} "
+            f"observes shape {shape}; use torso='mlp'.")
+    limit = getattr(env_params, "max_steps_in_episode", None)
+    if config.returns == "monte_carlo" and limit is not None and config.rollout_length < limit:
+        raise ConfigError(
+            f"rollout_length is {config.rollout_length} with Monte-Carlo returns, but {name}'s "
+            f"episodes last up to {limit} steps; set rollout_length >= {limit} so that every "
+            "episode can end inside a rollout.")
+    agent = ActorCriticAgent(config, spec, shape)
+    return CompiledRunner(agent, env, env_params), name
+
+
+def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=None,
+          evals: int = 10, eval_episodes: int = 16, progress: bool = True,
+          stop_at_return: float | None = None, config: ActorCriticConfig | None = None,
+          **overrides) -> Run:
+    """Train `algo` ("ppo", "a2c", "reinforce") on `env` for `steps` environment steps per run.
+
+    `seeds` independent runs (keys split from `seed`) are vmapped; `sweep={"learning_rate":
+    [1e-3, 3e-4]}` adds a hyper-parameter axis (values zipped), giving len × seeds runs.
+    `overrides` are config fields (num_envs, rollout_length, epochs, minibatches, learning_rate,
+    gamma, gae_lambda, clip_eps, entropy_coef, value_coef, hidden_sizes, ...). After each of the
+    `evals` chunks, `eval_episodes` greedy episodes are played per run; with `stop_at_return`,
+    training stops at the first evaluation whose mean over runs reaches it.
+    """
+    started = time.perf_counter()
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError(f"seeds is {seeds!r}; it must be an integer >= 1.")
+    for name, value in (("evals", evals), ("eval_episodes", eval_episodes)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"{name} is {value!r}; it must be an integer >= 1.")
+    runner, env_name = make_runner(algo, env, config, **overrides)
+    config = runner.config
+    iterations = _check_steps(steps, config.steps_per_iteration)
+    sweep = _check_sweep(sweep)
+    enable_compilation_cache()
+
+    points = len(next(iter(sweep.values()))) if sweep else 1
+    keys = jnp.tile(jax.random.split(jax.random.PRNGKey(seed), seeds), (points, 1))
+    hyper = {name: jnp.repeat(jnp.asarray(values, jnp.float32), seeds)
+             for name, values in sweep.items()}
+    evals = min(evals, iterations)
+    chunk = math.ceil(iterations / evals)
+
+    def init(keys, hyper):
+        return jax.vmap(lambda k, h: runner.init(k, iterations, h))(keys, hyper)
+
+    def train_chunk(state, active, eval_key):
+        state, metrics = runner.run(state, active)
+        returns = runner.evaluate(state.agent, eval_key, eval_episodes)
+        return state, metrics, returns
+
+    compile_started = time.perf_counter()
+    state = jax.jit(init)(keys, hyper)
+    runs = keys.shape[0]
+    active = np.ones(chunk, bool)
+    eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), runs)
+    step_chunk = jax.jit(jax.vmap(train_chunk, in_axes=(0, None, 0)), donate_argnums=0)
+    step_chunk = step_chunk.lower(state, active, eval_keys).compile()
+    compile_s = time.perf_counter() - compile_started
+
+    pieces, eval_steps, eval_returns = [], [], []
+    done, solved_at = 0, None
+    train_started = time.perf_counter()
+    with _TrainingProgress(iterations * config.steps_per_iteration, f"{algo} {env_name}",
+                           progress) as bar:
+        for index in range(evals):
+            n = min(chunk, iterations - done)
+            if n <= 0:
+                break
+            active = np.arange(chunk) < n
+            keys_now = jax.vmap(jax.random.fold_in, in_axes=(0, None))(eval_keys, index)
+            state, metrics, returns = step_chunk(state, active, keys_now)
+            metrics = {k: np.asarray(v)[:, :n].T for k, v in metrics.items()}  # [n, runs]
+            returns = np.asarray(returns)
+            done += n
+            _check_finite(metrics, done * config.steps_per_iteration)
+            pieces.append(metrics)
+            eval_steps.append(done * config.steps_per_iteration)
+            eval_returns.append(returns)
+            bar.update(done * config.steps_per_iteration, runs, float(returns.mean()),
+                       time.perf_counter() - train_started)
+            if stop_at_return is not None and returns.mean() >= stop_at_return:
+                solved_at = time.perf_counter() - started
+                break
+    train_s = time.perf_counter() - train_started
+    metrics = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
+    return Run(algo=algo, env=env_name, config=config, seeds=seeds, sweep=sweep,
+               steps=done * config.steps_per_iteration, metrics=metrics,
+               eval_steps=np.asarray(eval_steps), eval_returns=np.stack(eval_returns),
+               wall_clock_s=time.perf_counter() - started, compile_s=compile_s,
+               train_s=train_s, final_state=state, solved_at_s=solved_at)
+
+
+def _check_finite(metrics: dict, steps: int) -> None:
+    for name in ("policy_loss", "value_loss"):
+        values = metrics.get(name)
+        if values is not None and not np.all(np.isfinite(values)):
+            raise TrainingError(
+                f"training diverged: {name} became NaN or infinite by step {steps}; lower "
+                "learning_rate, keep max_grad_norm set, or normalise observations/rewards.")
+
+
+class _TrainingProgress:
+    """A rich progress bar showing steps, steps/s and the latest evaluation return."""
+
+    def __init__(self, total: int, description: str, show: bool):
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.progress = Progress(
+            TextColumn("{task.description}"), BarColumn(),
+            TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
+            TextColumn("{task.fields[rate]}"), TextColumn("{task.fields[ret]}"),
+            TimeElapsedColumn(), disable=not show)
+        self.total, self.description = total, description
+
+    def __enter__(self):
+        self.progress.__enter__()
+        self.task = self.progress.add_task(self.description, total=self.total, rate="",
+                                           ret="")
+        return self
+
+    def update(self, steps: int, runs: int, eval_return: float, elapsed: float):
+        rate = steps * runs / elapsed if elapsed > 0 else float("nan")
+        self.progress.update(self.task, completed=steps, rate=f"{rate:,.0f} steps/s",
+                             ret=f"eval return {eval_return:.1f}")
+
+    def __exit__(self, *exc):
+        return self.progress.__exit__(*exc)

@@ -1,0 +1,236 @@
+"""Deep actor-critic networks: torsos, policy heads, a value head, shared or separate torsos.
+
+Every module here maps a *batch* of observations [N, *obs_shape] to outputs [N, ...]:
+
+- torsos: `MLPTorso` (tanh or relu hidden layers) and `CNNTorso` ("nature": the DQN/Atari
+  network of Mnih et al. 2015; "minatar": one 3×3 conv layer and a dense layer, Young & Tian
+  2019);
+- heads: `CategoricalHead` (logits of a softmax policy over preferences), `GaussianHead` (mean
+  and ln σ, σ fixed, learned state-independent or learned state-dependent), `ValueHead` (v(s));
+- `ActorCriticNetwork`: a policy head and a value head on one shared torso (A3C/A2C's usual
+  shape, Mnih et al. 2016) or on two separate torsos (PPO's usual shape for control).
+
+`action_distribution(spec, outputs)` turns the policy head's output into a distrax
+distribution, so agents sample and differentiate ln π without knowing the action space.
+Initialisation follows Andrychowicz et al. (2021, arXiv 2006.05990): orthogonal weights, gain √2
+in the torso, 0.01 on the policy output (a near-uniform / near-zero-mean first policy) and 1 on
+the value output.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Literal
+
+import distrax
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from pgax.core.distributions import diag_gaussian
+from pgax.errors import ConfigError
+
+_ACTIVATIONS = {"tanh": jnp.tanh, "relu": nn.relu}
+STD_MODES = ("fixed", "state_independent", "state_dependent")
+
+
+def _orthogonal(gain: float):
+    return nn.initializers.orthogonal(gain)
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionSpec:
+    """What the policy must output: `num_actions` choices, or an `action_dim`-vector in a box."""
+
+    kind: Literal["discrete", "continuous"]
+    num_actions: int = 0
+    action_dim: int = 0
+    low: tuple[float, ...] = ()
+    high: tuple[float, ...] = ()
+
+    @property
+    def discrete(self) -> bool:
+        return self.kind == "discrete"
+
+
+class MLPTorso(nn.Module):
+    """x ↦ φ(W_k … φ(W_1 x)): the observation flattened, then dense hidden layers."""
+
+    hidden_sizes: Sequence[int] = (64, 64)
+    activation: str = "tanh"
+    observation_ndim: int = 1
+
+    @nn.compact
+    def __call__(self, observations):
+        x = observations.astype(jnp.float32)
+        x = x.reshape((*x.shape[: x.ndim - self.observation_ndim], -1))
+        act = _ACTIVATIONS[self.activation]
+        for size in self.hidden_sizes:
+            x = act(nn.Dense(size, kernel_init=_orthogonal(2**0.5))(x))
+        return x
+
+
+class CNNTorso(nn.Module):
+    """Convolutions over [N, H, W, C] images, then a dense layer; relu throughout.
+
+    "nature": 32×8×8/4, 64×4×4/2, 64×3×3/1, dense 512 (Mnih et al. 2015, Nature 518).
+    "minatar": 16×3×3/1, dense 128 (Young & Tian 2019, arXiv 1903.03176).
+    """
+
+    kind: Literal["nature", "minatar"] = "nature"
+
+    @nn.compact
+    def __call__(self, observations):
+        x = observations.astype(jnp.float32)
+        if self.kind == "nature":
+            # Atari frames arrive as uint8 in [0, 255].
+            x = x / 255.0
+            layers = ((32, 8, 4), (64, 4, 2), (64, 3, 1))
+            dense = 512
+        else:
+            layers = ((16, 3, 1),)
+            dense = 128
+        for features, size, stride in layers:
+            x = nn.Conv(features, (size, size), (stride, stride), padding="VALID",
+                        kernel_init=_orthogonal(2**0.5))(x)
+            x = nn.relu(x)
+        x = x.reshape((*x.shape[:-3], -1))
+        return nn.relu(nn.Dense(dense, kernel_init=_orthogonal(2**0.5))(x))
+
+
+class CategoricalHead(nn.Module):
+    """Preferences h(s, ·) for a softmax policy π(a|s) ∝ exp h(s, a)."""
+
+    num_actions: int
+
+    @nn.compact
+    def __call__(self, features):
+        return nn.Dense(self.num_actions, kernel_init=_orthogonal(0.01))(features)
+
+
+class GaussianHead(nn.Module):
+    """Mean μ(s) and ln σ for N(μ(s), diag σ²).
+
+    std "fixed": ln σ = initial_log_std, not learned; "state_independent": one learned ln σ per
+    action dimension; "state_dependent": ln σ(s) is a second linear output of the features.
+    Returns [N, 2·action_dim]: μ then ln σ.
+    """
+
+    action_dim: int
+    std: str = "state_independent"
+    initial_log_std: float = 0.0
+
+    @nn.compact
+    def __call__(self, features):
+        mean = nn.Dense(self.action_dim, kernel_init=_orthogonal(0.01))(features)
+        if self.std == "state_dependent":
+            log_std = nn.Dense(self.action_dim, kernel_init=_orthogonal(0.01),
+                               bias_init=nn.initializers.constant(self.initial_log_std))(features)
+        elif self.std == "state_independent":
+            log_std = self.param("log_std", nn.initializers.constant(self.initial_log_std),
+                                 (self.action_dim,))
+            log_std = jnp.broadcast_to(log_std, mean.shape)
+        else:
+            log_std = jnp.full(mean.shape, self.initial_log_std, mean.dtype)
+        return jnp.concatenate([mean, log_std], axis=-1)
+
+
+class ValueHead(nn.Module):
+    """v(s) = wᵀφ(s) + b, one scalar per observation."""
+
+    @nn.compact
+    def __call__(self, features):
+        return nn.Dense(1, kernel_init=_orthogonal(1.0))(features)[..., 0]
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+    """The shape of an actor-critic network; validated on construction."""
+
+    torso: Literal["mlp", "nature_cnn", "minatar_cnn"] = "mlp"
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    activation: Literal["tanh", "relu"] = "tanh"
+    shared_torso: bool = False
+    std: Literal["fixed", "state_independent", "state_dependent"] = "state_independent"
+    initial_log_std: float = 0.0
+
+    def __post_init__(self):
+        if self.torso not in ("mlp", "nature_cnn", "minatar_cnn"):
+            raise ConfigError(
+                f"torso is {self.torso!r}; it must be 'mlp', 'nature_cnn' or 'minatar_cnn'.")
+        sizes = tuple(self.hidden_sizes)
+        if any(not isinstance(s, int) or isinstance(s, bool) or s < 1 for s in sizes):
+            raise ConfigError(
+                f"hidden_sizes is {self.hidden_sizes!r}; it must be a sequence of integers >= 1.")
+        object.__setattr__(self, "hidden_sizes", sizes)
+        if self.activation not in _ACTIVATIONS:
+            raise ConfigError(f"activation is {self.activation!r}; it must be 'tanh' or 'relu'.")
+        if self.std not in STD_MODES:
+            raise ConfigError(f"std is {self.std!r}; it must be one of {', '.join(STD_MODES)}.")
+
+
+def _torso(config: NetworkConfig, observation_ndim: int) -> nn.Module:
+    if config.torso == "mlp":
+        return MLPTorso(config.hidden_sizes, config.activation, observation_ndim)
+    return CNNTorso("nature" if config.torso == "nature_cnn" else "minatar")
+
+
+class ActorCriticNetwork(nn.Module):
+    """observations [N, *obs] ↦ (policy head output [N, ...], v [N])."""
+
+    config: NetworkConfig
+    action: ActionSpec
+    observation_ndim: int = 1
+
+    def setup(self):
+        if self.action.discrete:
+            self.policy_head = CategoricalHead(self.action.num_actions)
+        else:
+            self.policy_head = GaussianHead(self.action.action_dim, self.config.std,
+                                            self.config.initial_log_std)
+        self.value_head = ValueHead()
+        self.actor_torso = _torso(self.config, self.observation_ndim)
+        if not self.config.shared_torso:
+            self.critic_torso = _torso(self.config, self.observation_ndim)
+
+    def __call__(self, observations):
+        actor_features = self.actor_torso(observations)
+        critic_features = (actor_features if self.config.shared_torso
+                           else self.critic_torso(observations))
+        return self.policy_head(actor_features), self.value_head(critic_features)
+
+    def value(self, observations):
+        torso = self.actor_torso if self.config.shared_torso else self.critic_torso
+        return self.value_head(torso(observations))
+
+
+def action_distribution(spec: ActionSpec, outputs,
+                        std_learned: bool = True) -> distrax.Distribution:
+    """The policy π(·|s) given the policy head's output for a batch of states.
+
+    Discrete: a softmax over preferences. Continuous: N(μ, diag σ²) on the unbounded action;
+    the runner clips the sample to the box before stepping the environment, so ln π is that of
+    the sample the agent drew (the usual PPO treatment of bounds, Schulman et al. 2017).
+    """
+    if spec.discrete:
+        return distrax.Categorical(logits=outputs)
+    mean, log_std = jnp.split(outputs, 2, axis=-1)
+    return diag_gaussian(mean, log_std, learn_std=std_learned)
+
+
+def greedy_action(spec: ActionSpec, outputs):
+    """argmax_a π(a|s) for a softmax policy; the mean μ(s) for a Gaussian."""
+    if spec.discrete:
+        return jnp.argmax(outputs, axis=-1)
+    return jnp.split(outputs, 2, axis=-1)[0]
+
+
+def clip_to_bounds(spec: ActionSpec, action):
+    if spec.discrete:
+        return action
+    return jnp.clip(action, jnp.asarray(spec.low), jnp.asarray(spec.high))
+
+
+def count_parameters(params) -> int:
+    return int(sum(x.size for x in jax.tree.leaves(params)))

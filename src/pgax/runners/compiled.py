@@ -1,0 +1,203 @@
+"""The compiled runner: rollout and update of a JAX-native environment in one XLA program.
+
+    runner = CompiledRunner(agent, env, env_params)
+    state = runner.init(key, total_iterations)            # vmap over seeds / hyper-parameters
+    state, metrics = runner.run(state, active)             # lax.scan over len(active) iterations
+    returns = runner.evaluate(state.agent, key, episodes)  # greedy episodes, compiled too
+
+One iteration = a rollout of `rollout_length` steps from `num_envs` environments (a lax.scan
+over time, vmapped over environments) followed by the agent's update. Three things keep the
+rollout cheap on a CPU, where every XLA op costs microseconds whatever its size:
+- the action noise (Gumbel or Gaussian) of the whole rollout is drawn in one call;
+- the reset states for the whole rollout are drawn in one batched call, and an environment
+  whose episode ends takes the next one by a select, instead of a reset per step;
+- the environment is stepped with `step_env` (gymnax's step without its auto-reset), so the true
+  final observation of an ended episode is kept: a time-limit cut bootstraps from v of that
+  observation, never from the reset one (DESIGN.md conventions).
+`run`'s iterations are switched on or off by `active`, a host array the same for every run,
+so the last chunk of a training run can be shorter without a second compilation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from pgax.agents.actor_critic import ActorCriticAgent, AgentState, Batch
+from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
+from pgax.nets.networks import clip_to_bounds, greedy_action
+
+
+class RunnerState(NamedTuple):
+    agent: AgentState
+    env_state: object
+    observations: jax.Array  # what the agent sees now: normalised if the config says so
+    episode_return: jax.Array  # undiscounted, unscaled return of each running episode
+    episode_length: jax.Array
+    discounted_return: jax.Array  # for reward scaling
+    key: jax.Array
+
+
+def _select(done, new, old):
+    """Per environment: `new` where done, else `old`, leaf by leaf."""
+    def pick(a, b):
+        return jnp.where(done.reshape(done.shape + (1,) * (a.ndim - done.ndim)), a, b)
+
+    return jax.tree.map(pick, new, old)
+
+
+@dataclasses.dataclass(frozen=True)
+class CompiledRunner:
+    agent: ActorCriticAgent
+    env: object
+    env_params: object
+
+    @property
+    def config(self):
+        return self.agent.config
+
+    def _reset(self, keys):
+        return jax.vmap(self.env.reset_env, in_axes=(0, None))(keys, self.env_params)
+
+    def _observe(self, agent_state: AgentState, raw):
+        if not self.config.normalize_observations:
+            return jnp.asarray(raw, jnp.float32)
+        return normalize(agent_state.observation_stats, raw)
+
+    def init(self, key, total_iterations: int, hyper: dict | None = None) -> RunnerState:
+        agent_key, reset_key, key = jax.random.split(key, 3)
+        agent_state = self.agent.init(agent_key, total_iterations, hyper)
+        raw, env_state = self._reset(jax.random.split(reset_key, self.config.num_envs))
+        if self.config.normalize_observations:
+            agent_state = agent_state._replace(
+                observation_stats=update_running_mean_std(agent_state.observation_stats, raw))
+        zeros = jnp.zeros(self.config.num_envs, jnp.float32)
+        return RunnerState(agent_state, env_state, self._observe(agent_state, raw), zeros,
+                           zeros.astype(jnp.int32), zeros, key)
+
+    def rollout(self, state: RunnerState):
+        """`rollout_length` steps of every environment; returns (state, Batch, episode stats)."""
+        config, env, params = self.config, self.env, self.env_params
+        steps, envs = config.rollout_length, config.num_envs
+        key, noise_key, step_key, reset_key = jax.random.split(state.key, 4)
+        noise = self.agent.action_noise(noise_key, (steps, envs))
+        step_keys = jax.random.split(step_key, steps * envs).reshape(steps, envs, -1)
+        reset_raw, reset_states = jax.vmap(self._reset)(
+            jax.random.split(reset_key, steps * envs).reshape(steps, envs, -1))
+        step_env = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
+        is_truncated = jax.vmap(env.is_truncated, in_axes=(0, None))
+        spec = self.agent.action_spec
+
+        def step(carry, xs):
+            agent_state, env_state, obs, ep_return, ep_length, disc_return, tally = carry
+            noise_t, keys_t, reset_raw_t, reset_state_t = xs
+            actions, log_probs, values = self.agent.act(agent_state, obs, noise_t)
+            raw_next, next_state, reward, terminated, _ = step_env(
+                keys_t, env_state, clip_to_bounds(spec, actions), params)
+            reward = jnp.asarray(reward, jnp.float32)
+            terminated = jnp.asarray(terminated, bool)
+            truncated = jnp.logical_and(is_truncated(next_state, params), ~terminated)
+            done = jnp.logical_or(terminated, truncated)
+
+            raw_obs = _select(done, reset_raw_t, raw_next)
+            env_state = _select(done, reset_state_t, next_state)
+            if config.normalize_observations:
+                agent_state = agent_state._replace(observation_stats=update_running_mean_std(
+                    agent_state.observation_stats, raw_obs))
+            next_obs = self._observe(agent_state, raw_next)
+            obs_after = self._observe(agent_state, raw_obs)
+
+            if config.normalize_rewards:
+                disc_return = agent_state.hyper.gamma * disc_return + reward
+                agent_state = agent_state._replace(return_stats=update_running_mean_std(
+                    agent_state.return_stats, disc_return))
+                train_reward = scale_reward(agent_state.return_stats, reward)
+                disc_return = jnp.where(done, 0.0, disc_return)
+            else:
+                train_reward = reward
+
+            ep_return = ep_return + reward
+            ep_length = ep_length + 1
+            done_f = done.astype(jnp.float32)
+            tally = (tally[0] + jnp.sum(done_f * ep_return), tally[1] + jnp.sum(done_f),
+                     tally[2] + jnp.sum(done_f * ep_length))
+            ep_return = jnp.where(done, 0.0, ep_return)
+            ep_length = jnp.where(done, 0, ep_length)
+            transition = Batch(obs, actions, log_probs, values, train_reward, terminated,
+                               truncated, next_obs)
+            return (agent_state, env_state, obs_after, ep_return, ep_length, disc_return,
+                    tally), transition
+
+        zero = jnp.zeros((), jnp.float32)
+        carry = (state.agent, state.env_state, state.observations, state.episode_return,
+                 state.episode_length, state.discounted_return, (zero, zero, zero))
+        carry, batch = jax.lax.scan(step, carry, (noise, step_keys, reset_raw, reset_states))
+        agent_state, env_state, obs, ep_return, ep_length, disc_return, tally = carry
+        state = RunnerState(agent_state, env_state, obs, ep_return, ep_length, disc_return, key)
+        return state, batch, tally
+
+    def iteration(self, state: RunnerState):
+        """One rollout and one agent update; returns (state, metrics)."""
+        state, batch, (return_sum, episodes, length_sum) = self.rollout(state)
+        key, update_key = jax.random.split(state.key)
+        agent_state, metrics = self.agent.update(state.agent, batch, update_key)
+        metrics = dict(
+            metrics,
+            episode_return=jnp.where(episodes > 0, return_sum / jnp.maximum(episodes, 1), jnp.nan),
+            episode_length=jnp.where(episodes > 0, length_sum / jnp.maximum(episodes, 1), jnp.nan),
+            episodes=episodes,
+        )
+        return state._replace(agent=agent_state, key=key), metrics
+
+    def run(self, state: RunnerState, active):
+        """Iterations for each True in `active` (a host bool array), as one lax.scan."""
+        metric_shapes = jax.eval_shape(self.iteration, state)[1]
+
+        def skip(state):
+            return state, jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype),
+                                       metric_shapes)
+
+        def body(state, is_active):
+            return jax.lax.cond(is_active, self.iteration, skip, state)
+
+        return jax.lax.scan(body, state, jnp.asarray(active))
+
+    def evaluate(self, agent_state: AgentState, key, episodes: int, greedy: bool = True,
+                 max_steps: int | None = None):
+        """Undiscounted returns of `episodes` fresh episodes, acting greedily by default."""
+        env, params, spec = self.env, self.env_params, self.agent.action_spec
+        if max_steps is None:
+            max_steps = int(getattr(params, "max_steps_in_episode", 1000))
+        reset_key, key = jax.random.split(key)
+        raw, env_state = self._reset(jax.random.split(reset_key, episodes))
+        step_env = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
+        is_truncated = jax.vmap(env.is_truncated, in_axes=(0, None))
+
+        def cond(carry):
+            t, _, _, _, done = carry
+            return jnp.logical_and(t < max_steps, ~jnp.all(done))
+
+        def body(carry):
+            t, env_state, raw, total, done = carry
+            step_key = jax.random.fold_in(key, t)
+            outputs, _ = self.agent.policy_outputs(agent_state.params,
+                                                   self._observe(agent_state, raw))
+            if greedy:
+                actions = greedy_action(spec, outputs)
+            else:
+                noise = self.agent.action_noise(step_key, (episodes,))
+                actions, _, _ = self.agent.act(agent_state, self._observe(agent_state, raw),
+                                               noise)
+            keys = jax.random.split(jax.random.fold_in(step_key, 1), episodes)
+            raw, env_state, reward, terminated, _ = step_env(
+                keys, env_state, clip_to_bounds(spec, actions), params)
+            total = total + jnp.where(done, 0.0, reward)
+            ended = jnp.logical_or(terminated, is_truncated(env_state, params))
+            return t + 1, env_state, raw, total, jnp.logical_or(done, ended)
+
+        init = (jnp.zeros((), jnp.int32), env_state, raw, jnp.zeros(episodes, jnp.float32),
+                jnp.zeros(episodes, bool))
+        return jax.lax.while_loop(cond, body, init)[3]

@@ -1,0 +1,313 @@
+"""Deep agents and the compiled runner: each update is its formula, truncation bootstraps,
+PPO reduces to A2C, runs are reproducible, bad input is refused, and the agents learn."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import struct
+from gymnax.environments import environment, spaces
+
+import pgax
+from pgax import agents, envs
+from pgax.agents import ActorCriticAgent, Batch, complete_episode_mask
+from pgax.api import make_runner, train
+from pgax.errors import ConfigError
+from pgax.nets.networks import ActionSpec
+
+
+@struct.dataclass
+class _ConstantState:
+    time: int
+
+
+@struct.dataclass
+class _ConstantParams:
+    max_steps_in_episode: int = 8
+
+
+class ConstantReward(environment.Environment):
+    """One state, reward 1 every step, never terminal, cut by a time limit of 8 steps.
+
+    The infinite-horizon test of Stable-Baselines3 (tests/test_gae.py): a correctly
+    bootstrapped critic learns v(s) = 1/(1 − γ); one that treats the cut as terminal learns
+    the mean of (1 − γ^k)/(1 − γ) over k = 1..8 instead.
+    """
+
+    @property
+    def default_params(self):
+        return _ConstantParams()
+
+    def step_env(self, key, state, action, params):
+        state = _ConstantState(state.time + 1)
+        return jnp.ones(1), state, jnp.float32(1.0), jnp.bool_(False), {}
+
+    def reset_env(self, key, params):
+        return jnp.ones(1), _ConstantState(0)
+
+    def is_terminated(self, state, params):
+        return jnp.bool_(False)
+
+    def action_space(self, params=None):
+        return spaces.Discrete(2)
+
+    def observation_space(self, params=None):
+        return spaces.Box(0.0, 1.0, (1,), jnp.float32)
+
+    @property
+    def name(self):
+        return "ConstantReward"
+
+
+THREE_ACTIONS = ActionSpec("discrete", num_actions=3)
+
+
+def _agent(algo="ppo", spec=THREE_ACTIONS, shape=(4,), **overrides):
+    return ActorCriticAgent(agents.make_config(algo, **overrides), spec, shape)
+
+
+def _batch(key, agent, state, steps=6, envs_=2):
+    keys = jax.random.split(key, 6)
+    obs = jax.random.normal(keys[0], (steps, envs_, *agent.observation_shape))
+    noise = agent.action_noise(keys[1], (steps, envs_))
+    actions, log_probs, values = jax.vmap(lambda o, n: agent.act(state, o, n))(obs, noise)
+    rewards = jax.random.normal(keys[2], (steps, envs_))
+    terminated = jax.random.bernoulli(keys[3], 0.2, (steps, envs_))
+    truncated = jnp.logical_and(jax.random.bernoulli(keys[4], 0.2, (steps, envs_)), ~terminated)
+    next_obs = jax.random.normal(keys[5], obs.shape)
+    return Batch(obs, actions, log_probs, values, rewards, terminated, truncated, next_obs)
+
+
+def _reference_advantages(rewards, discounts, values, next_values, lam, truncated):
+    """GAE by an explicit Python loop over time, written from Schulman et al. (2016) eq. 16."""
+    rewards, discounts, values, next_values, truncated = map(
+        np.asarray, (rewards, discounts, values, next_values, truncated))
+    steps = rewards.shape[0]
+    adv = np.zeros_like(rewards)
+    following = np.zeros_like(rewards[0])
+    for t in reversed(range(steps)):
+        delta = rewards[t] + discounts[t] * next_values[t] - values[t]
+        carry_on = 0.0 if t == steps - 1 else 1.0 - truncated[t]
+        following = delta + discounts[t] * lam * carry_on * following
+        adv[t] = following
+    return adv
+
+
+@pytest.mark.parametrize("algo", ["ppo", "a2c", "reinforce"])
+def test_gradient_on_a_tiny_batch_is_the_formula(algo):
+    agent = _agent(algo, num_envs=2, rollout_length=6, minibatches=1, epochs=1,
+                   entropy_coef=0.05, value_coef=0.7, normalize_advantages=False)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    batch = _batch(jax.random.PRNGKey(1), agent, state)
+    network = agent.network
+
+    next_values = network.apply(state.params, batch.next_observations, method=network.value)
+    discounts = 0.99 * (1.0 - batch.terminated)
+    lam = 1.0 if algo != "ppo" else 0.95
+    adv = _reference_advantages(batch.rewards, discounts, batch.values, next_values, lam,
+                                batch.truncated)
+    if algo == "reinforce":
+        # Monte-Carlo: only steps whose episode ends inside the rollout.
+        ends = np.asarray(batch.terminated | batch.truncated)
+        mask = np.zeros_like(adv)
+        for e in range(adv.shape[1]):
+            last_end = np.nonzero(ends[:, e])[0]
+            if len(last_end):
+                mask[: last_end[-1] + 1, e] = 1.0
+    else:
+        mask = np.ones_like(adv)
+    targets = adv + np.asarray(batch.values)
+    weights = mask * mask.size / max(mask.sum(), 1.0)
+
+    def formula(params):
+        logits, values = network.apply(params, batch.observations.reshape(-1, 4))
+        log_pi = jax.nn.log_softmax(logits)
+        actions = batch.actions.reshape(-1)
+        log_prob = log_pi[jnp.arange(actions.size), actions]
+        a, g, w = adv.reshape(-1), targets.reshape(-1), weights.reshape(-1)
+        if algo == "ppo":
+            ratio = jnp.exp(log_prob - batch.log_probs.reshape(-1))
+            surrogate = jnp.minimum(ratio * a, jnp.clip(ratio, 0.8, 1.2) * a)
+            policy = -jnp.mean(w * surrogate)
+        else:
+            policy = -jnp.mean(w * a * log_prob)
+        value = 0.5 * jnp.mean(w * (g - values) ** 2)
+        entropy = -jnp.sum(jnp.exp(log_pi) * log_pi, axis=-1)
+        return policy + 0.7 * value - 0.05 * jnp.mean(w * entropy)
+
+    advantages, targets_agent, weights_agent = agent.advantages(state, batch)
+    np.testing.assert_allclose(advantages, adv, rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(weights_agent), mask)
+    minibatch = tuple(x.reshape((-1, *x.shape[2:])) for x in (
+        batch.observations, batch.actions, batch.log_probs, batch.values, advantages,
+        targets_agent, weights_agent))
+    got = jax.grad(lambda p: agent.loss(p, state.hyper, minibatch)[0])(state.params)
+    want = jax.grad(formula)(state.params)
+    for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_allclose(g, w, rtol=2e-4, atol=1e-6)
+
+
+def test_ppo_with_one_epoch_one_minibatch_and_no_clipping_is_exactly_a2c():
+    common = dict(num_envs=2, rollout_length=6, epochs=1, minibatches=1, learning_rate=1e-2,
+                  anneal_lr=False, optimizer="adam", gae_lambda=0.9, entropy_coef=0.01,
+                  normalize_advantages=True, max_grad_norm=0.5)
+    a2c = _agent("a2c", **common)
+    ppo = _agent("ppo", clip_eps=None, **common)
+    assert a2c.config.surrogate == "log_prob" and ppo.config.surrogate == "ratio"
+    state = a2c.init(jax.random.PRNGKey(0), 10)
+    batch = _batch(jax.random.PRNGKey(2), a2c, state)
+    after_a2c, _ = a2c.update(state, batch, jax.random.PRNGKey(3))
+    after_ppo, _ = ppo.update(state, batch, jax.random.PRNGKey(3))
+    moved = 0.0
+    for x, y, p in zip(jax.tree.leaves(after_a2c.params), jax.tree.leaves(after_ppo.params),
+                       jax.tree.leaves(state.params), strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-7)
+        moved = max(moved, float(jnp.max(jnp.abs(x - p))))
+    assert moved > 1e-4  # the update did something, so the equality is not vacuous
+
+
+def test_complete_episode_mask_keeps_steps_up_to_the_last_episode_end():
+    terminated = jnp.array([[0, 0], [1, 0], [0, 0], [0, 0]], bool)
+    truncated = jnp.array([[0, 0], [0, 0], [0, 1], [0, 0]], bool)
+    mask = complete_episode_mask(terminated, truncated)
+    np.testing.assert_array_equal(mask, [[1, 1], [1, 1], [0, 1], [0, 0]])
+
+
+def test_infinite_horizon_truncation_bootstraps_to_one_over_one_minus_gamma():
+    gamma = 0.98
+    runner, _ = make_runner("a2c", (ConstantReward(), _ConstantParams()), gamma=gamma,
+                            num_envs=4, rollout_length=16, learning_rate=3e-3,
+                            optimizer="adam", hidden_sizes=(16,))
+    state = runner.init(jax.random.PRNGKey(0), 3000)
+    state, _ = jax.jit(runner.run)(state, np.ones(3000, bool))
+    network = runner.agent.network
+    value = float(network.apply(state.agent.params, jnp.ones((1, 1)), method=network.value)[0])
+    # Treating the cut as terminal would give mean_k (1 − γ^k)/(1 − γ) over k = 1..8 ≈ 4.4.
+    assert value == pytest.approx(1.0 / (1.0 - gamma), rel=0.1)
+
+
+def test_same_seed_gives_identical_parameters_and_a_different_seed_does_not():
+    kwargs = dict(num_envs=4, rollout_length=32, progress=False, evals=2, eval_episodes=2)
+    first = train("ppo", "CartPole-v1", 4 * 32 * 4, seeds=2, seed=7, **kwargs)
+    second = train("ppo", "CartPole-v1", 4 * 32 * 4, seeds=2, seed=7, **kwargs)
+    other = train("ppo", "CartPole-v1", 4 * 32 * 4, seeds=2, seed=8, **kwargs)
+    for x, y in zip(jax.tree.leaves(first.final_state.agent.params),
+                    jax.tree.leaves(second.final_state.agent.params), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert any(not np.array_equal(x, y) for x, y in zip(
+        jax.tree.leaves(first.final_state.agent.params),
+        jax.tree.leaves(other.final_state.agent.params), strict=True))
+    # The two seeds of one call are different runs.
+    leaf = jax.tree.leaves(first.final_state.agent.params)[0]
+    assert not np.array_equal(leaf[0], leaf[1])
+
+
+def test_a_sweep_lane_equals_the_run_with_that_value_alone():
+    kwargs = dict(num_envs=4, rollout_length=32, progress=False, evals=1, eval_episodes=2)
+    swept = train("a2c", "CartPole-v1", 4 * 32 * 3, seeds=1,
+                  sweep={"learning_rate": [1e-3, 3e-3]}, **kwargs)
+    alone = train("a2c", "CartPole-v1", 4 * 32 * 3, seeds=1, learning_rate=3e-3, **kwargs)
+    for x, y in zip(jax.tree.leaves(swept.final_state.agent.params),
+                    jax.tree.leaves(alone.final_state.agent.params), strict=True):
+        np.testing.assert_allclose(x[1], y[0], rtol=1e-5, atol=1e-6)
+
+
+def test_observation_normalisation_statistics_live_in_the_agent_state():
+    run = train("ppo", "Pendulum-v1", 4 * 64 * 2, num_envs=4, rollout_length=64,
+                normalize_observations=True, normalize_rewards=True, progress=False, evals=1,
+                eval_episodes=2)
+    stats = run.final_state.agent.observation_stats
+    assert stats.mean.shape == (1, 3)
+    assert float(stats.count[0]) == pytest.approx(4 + 4 * 64 * 2, abs=1)
+    # Pendulum's observation is (cos θ, sin θ, θ̇): the first two lie in [-1, 1].
+    assert np.all(np.abs(stats.mean[0, :2]) <= 1.0) and np.all(stats.var[0] > 0)
+
+
+@pytest.mark.parametrize("overrides, field", [
+    ({"learning_rate": 0.0}, "learning_rate"),
+    ({"learning_rate": float("nan")}, "learning_rate"),
+    ({"gamma": 1.5}, "gamma"),
+    ({"num_envs": 0}, "num_envs"),
+    ({"minibatches": 3}, "minibatches"),
+    ({"clip_eps": -0.1}, "clip_eps"),
+    ({"hidden_sizes": (64, 0)}, "hidden_sizes"),
+    ({"optimizer": "sgd"}, "optimizer"),
+    ({"not_a_field": 1}, "not_a_field"),
+])
+def test_invalid_hyper_parameters_raise_config_error_naming_the_field(overrides, field):
+    with pytest.raises(ConfigError, match=field):
+        agents.make_config("ppo", **overrides)
+
+
+def test_unknown_environment_algorithm_and_unusable_spaces_are_refused():
+    with pytest.raises(ConfigError, match="not known"):
+        train("ppo", "NoSuchEnv-v0", 10_000, progress=False)
+    with pytest.raises(ConfigError, match="algorithm 'dqn'"):
+        train("dqn", "CartPole-v1", 10_000, progress=False)
+    with pytest.raises(ConfigError, match="image observations"):
+        train("ppo", "CartPole-v1", 10_000, torso="nature_cnn", progress=False)
+    with pytest.raises(ConfigError, match="rollout_length"):
+        train("reinforce", "CartPole-v1", 10_000, rollout_length=100, progress=False)
+    with pytest.raises(ConfigError, match="steps"):
+        train("ppo", "CartPole-v1", 100, progress=False)
+
+    class DictActions(ConstantReward):
+        def action_space(self, params=None):
+            return spaces.Dict({"a": spaces.Discrete(2)})
+
+    with pytest.raises(ConfigError, match="Dict action space"):
+        train("ppo", (DictActions(), _ConstantParams()), 10_000, progress=False)
+
+
+def test_gaussian_heads_for_box_actions_and_their_log_probability():
+    env, params = envs.make("Pendulum-v1")
+    spec = envs.action_spec(env, params)
+    assert spec.kind == "continuous" and spec.action_dim == 1 and spec.high == (2.0,)
+    for std in ("fixed", "state_independent", "state_dependent"):
+        agent = ActorCriticAgent(agents.make_config("ppo", std=std, initial_log_std=-0.5),
+                                 spec, (3,))
+        state = agent.init(jax.random.PRNGKey(0), 1)
+        obs = jnp.ones((5, 3))
+        noise = jax.random.normal(jax.random.PRNGKey(1), (5, 1))
+        actions, log_probs, _ = agent.act(state, obs, noise)
+        outputs, _ = agent.policy_outputs(state.params, obs)
+        mean, log_std = outputs[:, :1], outputs[:, 1:]
+        np.testing.assert_allclose(log_std, -0.5, atol=0.05)
+        expected = (-0.5 * ((actions - mean) / jnp.exp(log_std)) ** 2 - log_std
+                    - 0.5 * jnp.log(2 * jnp.pi))[:, 0]
+        np.testing.assert_allclose(log_probs, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_ppo_learns_cartpole_far_above_a_random_policy():
+    # A random policy balances CartPole for about 22 steps.
+    run = train("ppo", "CartPole-v1", 100_000, seeds=2, learning_rate=1e-3, progress=False,
+                evals=4)
+    assert run.eval_return_mean >= 400
+
+
+def test_a2c_and_reinforce_improve_on_cartpole():
+    a2c = train("a2c", "CartPole-v1", 100_000, seeds=2, progress=False, evals=2)
+    reinforce = train("reinforce", "CartPole-v1", 150_000, seeds=2, progress=False, evals=2)
+    assert a2c.eval_return_mean >= 150
+    assert reinforce.eval_return_mean >= 150
+
+
+def test_run_save_writes_results_metrics_and_the_learning_curve(tmp_path):
+    run = train("ppo", "CartPole-v1", 4 * 32 * 2, num_envs=4, rollout_length=32, seeds=2,
+                progress=False, evals=2, eval_episodes=3)
+    run.save(tmp_path)
+    import json
+
+    results = json.loads((tmp_path / "results.json").read_text())
+    for key in ("algo", "env", "steps", "seeds", "eval_return_per_seed", "eval_return_mean",
+                "eval_return_std", "wall_clock_s", "steps_per_second"):
+        assert key in results
+    assert results["seeds"] == 2 and len(results["eval_return_per_seed"]) == 2
+    assert results["eval_return_mean"] == pytest.approx(np.mean(results["eval_return_per_seed"]))
+    lines = (tmp_path / "metrics.csv").read_text().splitlines()
+    assert lines[0].startswith("steps,run,") and len(lines) == 1 + 2 * 2
+    assert (tmp_path / "learning_curve.png").stat().st_size > 5000
+    assert dataclasses.asdict(run.config)["num_envs"] == 4
+    assert pgax.__version__
