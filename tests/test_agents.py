@@ -181,7 +181,7 @@ def test_infinite_horizon_truncation_bootstraps_to_one_over_one_minus_gamma():
                             num_envs=4, rollout_length=16, learning_rate=3e-3,
                             optimizer="adam", hidden_sizes=(16,))
     state = runner.init(jax.random.PRNGKey(0), 3000)
-    state, _ = jax.jit(runner.run)(state, np.ones(3000, bool))
+    state, _ = jax.jit(runner.run, static_argnums=1)(state, 3000)
     network = runner.agent.network
     value = float(network.apply(state.agent.params, jnp.ones((1, 1)), method=network.value)[0])
     # Treating the cut as terminal would give mean_k (1 − γ^k)/(1 − γ) over k = 1..8 ≈ 4.4.
@@ -311,3 +311,18 @@ def test_run_save_writes_results_metrics_and_the_learning_curve(tmp_path):
     assert (tmp_path / "learning_curve.png").stat().st_size > 5000
     assert dataclasses.asdict(run.config)["num_envs"] == 4
     assert pgax.__version__
+
+
+def test_epoch_orders_are_permutations_with_fresh_minibatches_each_epoch():
+    from pgax.agents.actor_critic import epoch_orders
+
+    orders = np.asarray(epoch_orders(jax.random.PRNGKey(0), 4, 2048))
+    for row in orders:
+        np.testing.assert_array_equal(np.sort(row), np.arange(2048))
+    first = [set(block) for block in orders[0].reshape(4, -1)]
+    second = [set(block) for block in orders[1].reshape(4, -1)]
+    # A uniform random quarter shares about a quarter of its samples with each other quarter.
+    overlaps = np.array([[len(a & b) / 512 for b in second] for a in first])
+    assert np.all(np.abs(overlaps - 0.25) < 0.08)
+    # Minibatches mix time steps and environments: not one contiguous run of the rollout.
+    assert np.ptp(orders[0][:512] // 16) > 100

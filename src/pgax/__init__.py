@@ -13,7 +13,20 @@ textbook's figures, reproducible by name.
 
 from importlib.metadata import PackageNotFoundError, version
 
-from pgax import agents, core, envs, errors, learners, mdp, nets, runners
+# First: XLA's flags (read when JAX starts its backend) and a deferred import of seaborn,
+# which gymnax loads for its Pong renderer only (~0.7 s).
+from pgax import (
+    _lazy,  # noqa: F401
+    _xla,  # noqa: F401
+    agents,
+    core,
+    envs,
+    errors,
+    learners,
+    mdp,
+    nets,
+    runners,
+)
 from pgax.api import Run, train
 from pgax.errors import CheckpointError, ConfigError, TrainingError
 

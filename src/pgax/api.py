@@ -205,57 +205,79 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     keys = jnp.tile(jax.random.split(jax.random.PRNGKey(seed), seeds), (points, 1))
     hyper = {name: jnp.repeat(jnp.asarray(values, jnp.float32), seeds)
              for name, values in sweep.items()}
-    evals = min(evals, iterations)
-    chunk = math.ceil(iterations / evals)
+    # Every chunk has the same length, so one program is compiled; the run does at least
+    # `steps` steps (at most chunk − 1 iterations more), and the step size anneals over them.
+    chunk = math.ceil(iterations / min(evals, iterations))
+    chunks = math.ceil(iterations / chunk)
+    iterations = chunk * chunks
 
     def init(keys, hyper):
-        return jax.vmap(lambda k, h: runner.init(k, iterations, h))(keys, hyper)
+        # lax.map, not vmap: a vmapped orthogonal initialiser becomes a batched LAPACK QR,
+        # whose parallel batch map deadlocked in jaxlib 0.10 when the runs were spread over
+        # several CPU devices (seen with 8 seeds on 2 devices, and once on 1 device).
+        return jax.lax.map(lambda kh: runner.init(kh[0], iterations, kh[1]), (keys, hyper))
 
-    def train_chunk(state, active, eval_key):
-        state, metrics = runner.run(state, active)
+    def train_chunk(state, eval_key):
+        state, metrics = runner.run(state, chunk)
         returns = runner.evaluate(state.agent, eval_key, eval_episodes)
         return state, metrics, returns
 
     compile_started = time.perf_counter()
-    state = jax.jit(init)(keys, hyper)
     runs = keys.shape[0]
-    active = np.ones(chunk, bool)
     eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), runs)
-    step_chunk = jax.jit(jax.vmap(train_chunk, in_axes=(0, None, 0)), donate_argnums=0)
-    step_chunk = step_chunk.lower(state, active, eval_keys).compile()
+    sharding = run_sharding(runs)
+    if sharding is None:
+        state = jax.jit(init)(keys, hyper)
+        step_chunk = jax.jit(jax.vmap(train_chunk), donate_argnums=0)
+    else:
+        keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
+        state = jax.jit(init, out_shardings=sharding)(keys, hyper)
+        step_chunk = jax.jit(jax.vmap(train_chunk), donate_argnums=0,
+                             in_shardings=(sharding, sharding), out_shardings=sharding)
+    step_chunk = step_chunk.lower(state, eval_keys).compile()
     compile_s = time.perf_counter() - compile_started
 
     pieces, eval_steps, eval_returns = [], [], []
-    done, solved_at = 0, None
+    solved_at = None
     train_started = time.perf_counter()
-    with _TrainingProgress(iterations * config.steps_per_iteration, f"{algo} {env_name}",
-                           progress) as bar:
-        for index in range(evals):
-            n = min(chunk, iterations - done)
-            if n <= 0:
-                break
-            active = np.arange(chunk) < n
+    per_chunk = chunk * config.steps_per_iteration
+    with _TrainingProgress(chunks * per_chunk, f"{algo} {env_name}", progress) as bar:
+        for index in range(chunks):
             keys_now = jax.vmap(jax.random.fold_in, in_axes=(0, None))(eval_keys, index)
-            state, metrics, returns = step_chunk(state, active, keys_now)
-            metrics = {k: np.asarray(v)[:, :n].T for k, v in metrics.items()}  # [n, runs]
+            state, metrics, returns = step_chunk(state, keys_now)
+            metrics = {k: np.asarray(v).T for k, v in metrics.items()}  # [chunk, runs]
             returns = np.asarray(returns)
-            done += n
-            _check_finite(metrics, done * config.steps_per_iteration)
+            done = (index + 1) * per_chunk
+            _check_finite(metrics, done)
             pieces.append(metrics)
-            eval_steps.append(done * config.steps_per_iteration)
+            eval_steps.append(done)
             eval_returns.append(returns)
-            bar.update(done * config.steps_per_iteration, runs, float(returns.mean()),
-                       time.perf_counter() - train_started)
+            bar.update(done, runs, float(returns.mean()), time.perf_counter() - train_started)
             if stop_at_return is not None and returns.mean() >= stop_at_return:
                 solved_at = time.perf_counter() - started
                 break
     train_s = time.perf_counter() - train_started
     metrics = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
     return Run(algo=algo, env=env_name, config=config, seeds=seeds, sweep=sweep,
-               steps=done * config.steps_per_iteration, metrics=metrics,
+               steps=eval_steps[-1], metrics=metrics,
                eval_steps=np.asarray(eval_steps), eval_returns=np.stack(eval_returns),
                wall_clock_s=time.perf_counter() - started, compile_s=compile_s,
                train_s=train_s, final_state=state, solved_at_s=solved_at)
+
+
+def run_sharding(runs: int):
+    """Spread the runs over the host's devices when there are several (see pgax._xla).
+
+    Each CPU device executes its share of the vmapped runs on its own thread, so several
+    seeds use every core; one run stays on one device. None when nothing is to be gained.
+    """
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    devices = jax.local_devices()
+    count = max(d for d in range(1, len(devices) + 1) if runs % d == 0)
+    if count < 2:
+        return None
+    return NamedSharding(Mesh(np.array(devices[:count]), ("runs",)), PartitionSpec("runs"))
 
 
 def _check_finite(metrics: dict, steps: int) -> None:

@@ -37,6 +37,7 @@ from typing import Literal, NamedTuple
 import jax
 import jax.numpy as jnp
 import optax
+from jax.flatten_util import ravel_pytree
 
 from pgax.core.losses import entropy_loss, policy_gradient_loss, ppo_clip_loss, td_value_loss
 from pgax.core.normalization import RunningMeanStd, running_mean_std
@@ -46,7 +47,8 @@ from pgax.nets.networks import (
     ActionSpec,
     ActorCriticNetwork,
     NetworkConfig,
-    action_distribution,
+    entropy,
+    log_prob,
 )
 
 SWEEPABLE = ("learning_rate", "gamma", "gae_lambda", "entropy_coef", "value_coef")
@@ -191,6 +193,25 @@ def complete_episode_mask(terminated, truncated):
     return jax.lax.cummax(ends, axis=0, reverse=True)
 
 
+def epoch_orders(key, epochs: int, size: int):
+    """[epochs, size] sample orders: each row a permutation, each minibatch a uniform subset.
+
+    One uniformly random permutation π (an argsort of random bits; ties have probability
+    about size²/2³³) is read with a random stride per epoch: row e is
+    π[(s_e·i + o_e) mod size] with s_e coprime to size. Any fixed set of distinct positions of
+    a uniform permutation is a uniform random subset, so every minibatch of every epoch is
+    one, and each row still partitions the batch. One sort per update instead of one per
+    epoch: XLA's CPU sort is the dearest op of a small PPO update.
+    """
+    perm_key, stride_key, offset_key = jax.random.split(key, 3)
+    permutation = jnp.argsort(jax.random.bits(perm_key, (size,), jnp.uint32))
+    coprime = jnp.asarray([s for s in range(1, size + 1) if math.gcd(s, size) == 1][:4096])
+    strides = jax.random.choice(stride_key, coprime, (epochs,))
+    offsets = jax.random.randint(offset_key, (epochs,), 0, size)
+    positions = (strides[:, None] * jnp.arange(size)[None, :] + offsets[:, None]) % size
+    return permutation[positions]
+
+
 def explained_variance(values, targets):
     """1 − Var[G − v]/Var[G]: 1 for a perfect critic, 0 for a constant one."""
     var = jnp.var(targets)
@@ -224,7 +245,7 @@ class ActorCriticAgent:
         total = total_iterations * self.updates_per_iteration()
         return AgentState(
             params=params,
-            opt_state=self._base_optimizer().init(params),
+            opt_state=self._base_optimizer().init(ravel_pytree(params)[0]),
             observation_stats=running_mean_std(self.observation_shape),
             return_stats=running_mean_std(),
             updates=jnp.zeros((), jnp.int32),
@@ -235,9 +256,6 @@ class ActorCriticAgent:
     def policy_outputs(self, params, observations):
         return self.network.apply(params, observations)
 
-    def distribution(self, outputs):
-        return action_distribution(self.action_spec, outputs, self.config.std != "fixed")
-
     def act(self, state: AgentState, observations, noise):
         """Sample A ~ π(·|S) from pre-drawn noise (Gumbel for softmax, N(0, 1) for Gaussian)."""
         outputs, values = self.policy_outputs(state.params, observations)
@@ -247,8 +265,7 @@ class ActorCriticAgent:
         else:
             mean, log_std = jnp.split(outputs, 2, axis=-1)
             actions = mean + jnp.exp(log_std) * noise
-        log_probs = self.distribution(outputs).log_prob(actions)
-        return actions, log_probs, values
+        return actions, log_prob(self.action_spec, outputs, actions), values
 
     def action_noise(self, key, shape: tuple[int, ...]):
         """The randomness for a rollout's actions, [*shape, A], drawn in one call."""
@@ -279,8 +296,7 @@ class ActorCriticAgent:
     def loss(self, params, hyper: Hyper, minibatch):
         observations, actions, old_log_probs, old_values, advantages, targets, weights = minibatch
         outputs, values = self.policy_outputs(params, observations)
-        dist = self.distribution(outputs)
-        log_probs = dist.log_prob(actions)
+        log_probs = log_prob(self.action_spec, outputs, actions)
         # weights sum to the minibatch size, so every weighted mean is a mean over used samples.
         weights = weights * weights.size / jnp.maximum(jnp.sum(weights), 1.0)
         if self.config.normalize_advantages:
@@ -302,13 +318,13 @@ class ActorCriticAgent:
             clipped = old_values + jnp.clip(values - old_values, -eps, eps)
             value_loss = 0.5 * jnp.mean(weights * jnp.maximum(
                 (values - targets) ** 2, (clipped - jax.lax.stop_gradient(targets)) ** 2))
-        entropy = dist.entropy()
+        entropies = entropy(self.action_spec, outputs)
         total = (policy_loss + hyper.value_coef * value_loss
-                 + hyper.entropy_coef * entropy_loss(entropy, weights))
+                 + hyper.entropy_coef * entropy_loss(entropies, weights))
         metrics = {
             "policy_loss": policy_loss,
             "value_loss": value_loss,
-            "entropy": jnp.mean(weights * entropy),
+            "entropy": jnp.mean(weights * entropies),
             # KL(π_old‖π) ≈ E[(r − 1) − ln r] (Schulman's unbiased, non-negative estimator).
             "approx_kl": jnp.mean(weights * ((ratio - 1.0) - log_ratio)),
             "clip_fraction": (jnp.mean(weights * (jnp.abs(ratio - 1.0) > self.config.clip_eps))
@@ -324,13 +340,17 @@ class ActorCriticAgent:
 
     def gradient_step(self, state: AgentState, minibatch):
         grads, metrics = jax.grad(self.loss, has_aux=True)(state.params, state.hyper, minibatch)
-        grad_norm = optax.global_norm(grads)
+        # The optimiser works on one flat vector: a handful of XLA ops instead of a handful per
+        # parameter array, which on a CPU is most of the cost of a small network's step.
+        flat_grads, _ = ravel_pytree(grads)
+        flat_params, unravel = ravel_pytree(state.params)
+        grad_norm = jnp.sqrt(jnp.sum(flat_grads**2))
         if self.config.max_grad_norm is not None:
-            scale = jnp.minimum(1.0, self.config.max_grad_norm / (grad_norm + 1e-6))
-            grads = jax.tree.map(lambda g: g * scale, grads)
-        directions, opt_state = self._base_optimizer().update(grads, state.opt_state, state.params)
-        step_size = self.learning_rate(state)
-        params = jax.tree.map(lambda p, d: p - step_size * d, state.params, directions)
+            flat_grads = flat_grads * jnp.minimum(
+                1.0, self.config.max_grad_norm / (grad_norm + 1e-6))
+        directions, opt_state = self._base_optimizer().update(flat_grads, state.opt_state,
+                                                              flat_params)
+        params = unravel(flat_params - self.learning_rate(state) * directions)
         metrics = dict(metrics, grad_norm=grad_norm)
         state = state._replace(params=params, opt_state=opt_state, updates=state.updates + 1)
         return state, metrics
@@ -350,11 +370,7 @@ class ActorCriticAgent:
 
         epochs = self.config.epochs
         if minibatches > 1:
-            # One sort of random bits per epoch, all epochs in one op: a uniform permutation
-            # (ties have probability ~n²/2³³), several times cheaper on a CPU than
-            # jax.random.permutation's repeated sorting rounds.
-            bits = jax.random.bits(key, (epochs, size), jnp.uint32)
-            orders = jnp.argsort(bits, axis=-1)
+            orders = epoch_orders(key, epochs, size)
         else:
             orders = jnp.broadcast_to(jnp.arange(size), (epochs, size))
         state, metrics = jax.lax.scan(epoch, state, orders)

@@ -7,11 +7,13 @@ next to them are the textbook's equations; tests check them against autodiff of 
 
 from __future__ import annotations
 
-import distrax
 import jax
 import jax.numpy as jnp
 
+from pgax._lazy import lazy_module
 from pgax.errors import ConfigError
+
+distrax = lazy_module("distrax")
 
 
 def softmax_policy(preferences, temperature: float = 1.0) -> distrax.Softmax:

@@ -5,11 +5,13 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import distrax
 import jax
 import jax.numpy as jnp
 
+from pgax._lazy import lazy_module
 from pgax.errors import ConfigError
+
+distrax = lazy_module("distrax")
 
 
 def check_step_size(name: str, value) -> None:

@@ -10,8 +10,8 @@ Every module here maps a *batch* of observations [N, *obs_shape] to outputs [N, 
 - `ActorCriticNetwork`: a policy head and a value head on one shared torso (A3C/A2C's usual
   shape, Mnih et al. 2016) or on two separate torsos (PPO's usual shape for control).
 
-`action_distribution(spec, outputs)` turns the policy head's output into a distrax
-distribution, so agents sample and differentiate ln π without knowing the action space.
+`log_prob`, `entropy` and `greedy_action` read a policy head's output for either action space,
+so agents differentiate ln π without knowing which they act in.
 Initialisation follows Andrychowicz et al. (2021, arXiv 2006.05990): orthogonal weights, gain √2
 in the torso, 0.01 on the policy output (a near-uniform / near-zero-mean first policy) and 1 on
 the value output.
@@ -23,12 +23,10 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Literal
 
-import distrax
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from pgax.core.distributions import diag_gaussian
 from pgax.errors import ConfigError
 
 _ACTIVATIONS = {"tanh": jnp.tanh, "relu": nn.relu}
@@ -205,18 +203,29 @@ class ActorCriticNetwork(nn.Module):
         return self.value_head(torso(observations))
 
 
-def action_distribution(spec: ActionSpec, outputs,
-                        std_learned: bool = True) -> distrax.Distribution:
-    """The policy π(·|s) given the policy head's output for a batch of states.
+def log_prob(spec: ActionSpec, outputs, actions):
+    """ln π(a|s) from the policy head's output.
 
-    Discrete: a softmax over preferences. Continuous: N(μ, diag σ²) on the unbounded action;
-    the runner clips the sample to the box before stepping the environment, so ln π is that of
-    the sample the agent drew (the usual PPO treatment of bounds, Schulman et al. 2017).
+    Softmax: ln π(a|s) = h(s, a) − ln Σ_b exp h(s, b) (S&B eq. 13.2). Gaussian:
+    ln N(a; μ, diag σ²) = −½ Σ_i [((a_i − μ_i)/σ_i)² + 2 ln σ_i + ln 2π] (S&B eq. 13.18), on the
+    unbounded sample: the runner clips it to the box only when stepping the environment (the
+    usual PPO treatment of bounds, Schulman et al. 2017).
     """
     if spec.discrete:
-        return distrax.Categorical(logits=outputs)
+        log_pi = jax.nn.log_softmax(outputs, axis=-1)
+        return jnp.take_along_axis(log_pi, actions[..., None].astype(jnp.int32), axis=-1)[..., 0]
     mean, log_std = jnp.split(outputs, 2, axis=-1)
-    return diag_gaussian(mean, log_std, learn_std=std_learned)
+    z = (actions - mean) * jnp.exp(-log_std)
+    return -0.5 * jnp.sum(z**2 + 2.0 * log_std + jnp.log(2.0 * jnp.pi), axis=-1)
+
+
+def entropy(spec: ActionSpec, outputs):
+    """H[π(·|s)]: −Σ_a π(a|s) ln π(a|s), or Σ_i (ln σ_i + ½ ln 2πe) for a Gaussian."""
+    if spec.discrete:
+        log_pi = jax.nn.log_softmax(outputs, axis=-1)
+        return -jnp.sum(jnp.exp(log_pi) * log_pi, axis=-1)
+    _, log_std = jnp.split(outputs, 2, axis=-1)
+    return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e), axis=-1)
 
 
 def greedy_action(spec: ActionSpec, outputs):

@@ -24,13 +24,15 @@ import dataclasses
 from collections.abc import Callable
 from typing import Literal, Protocol
 
-import distrax
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from pgax._lazy import lazy_module
 from pgax.core.distributions import diag_gaussian, softmax_policy
 from pgax.errors import ConfigError
+
+distrax = lazy_module("distrax")
 
 
 class Policy(Protocol):

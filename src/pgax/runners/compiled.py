@@ -2,7 +2,7 @@
 
     runner = CompiledRunner(agent, env, env_params)
     state = runner.init(key, total_iterations)            # vmap over seeds / hyper-parameters
-    state, metrics = runner.run(state, active)             # lax.scan over len(active) iterations
+    state, metrics = runner.run(state, iterations)         # one lax.scan over iterations
     returns = runner.evaluate(state.agent, key, episodes)  # greedy episodes, compiled too
 
 One iteration = a rollout of `rollout_length` steps from `num_envs` environments (a lax.scan
@@ -14,8 +14,6 @@ rollout cheap on a CPU, where every XLA op costs microseconds whatever its size:
 - the environment is stepped with `step_env` (gymnax's step without its auto-reset), so the true
   final observation of an ended episode is kept: a time-limit cut bootstraps from v of that
   observation, never from the reset one (DESIGN.md conventions).
-`run`'s iterations are switched on or off by `active`, a host array the same for every run,
-so the last chunk of a training run can be shorter without a second compilation.
 """
 
 from __future__ import annotations
@@ -152,18 +150,10 @@ class CompiledRunner:
         )
         return state._replace(agent=agent_state, key=key), metrics
 
-    def run(self, state: RunnerState, active):
-        """Iterations for each True in `active` (a host bool array), as one lax.scan."""
-        metric_shapes = jax.eval_shape(self.iteration, state)[1]
-
-        def skip(state):
-            return state, jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype),
-                                       metric_shapes)
-
-        def body(state, is_active):
-            return jax.lax.cond(is_active, self.iteration, skip, state)
-
-        return jax.lax.scan(body, state, jnp.asarray(active))
+    def run(self, state: RunnerState, iterations: int):
+        """`iterations` (static) rollout-and-update iterations as one lax.scan."""
+        return jax.lax.scan(lambda state, _: self.iteration(state), state, None,
+                            length=iterations)
 
     def evaluate(self, agent_state: AgentState, key, episodes: int, greedy: bool = True,
                  max_steps: int | None = None):
