@@ -34,6 +34,11 @@ def test_solve_short_corridor_reaches_the_closed_form_optimum(tmp_path):
         (["solve", "--steps", "0"], "steps"),
         (["solve", "long-corridor"], "long-corridor"),
         (["train"], "train"),
+        (["train", "ppo", "--env", "NoSuchEnv-v0"], "NoSuchEnv-v0"),
+        (["train", "dqn"], "dqn"),
+        (["train", "ppo", "--learning-rate", "-1"], "learning_rate"),
+        (["train", "ppo", "--steps", "10"], "steps"),
+        (["train", "ppo", "--torso", "nature_cnn"], "image observations"),
         (["experiment", "figure-99"], "figure-99"),
         (["experiment", "gradient-bandit", "--runs", "1"], "runs"),
     ],
@@ -61,3 +66,17 @@ def test_experiment_command_writes_its_three_files(tmp_path):
     assert summary["runs"] == 4 and summary["experiment"] == "rock-paper-scissors"
     assert (tmp_path / "rock-paper-scissors.png").read_bytes().startswith(b"\x89PNG")
     assert (tmp_path / "curves.csv").read_text().startswith("curve,x,mean,stderr")
+
+
+def test_train_command_writes_results_metrics_and_the_curve(tmp_path):
+    done = _pgax("train", "ppo", "--env", "CartPole-v1", "--steps", "4096", "--num-envs", "4",
+                 "--rollout-length", "32", "--seeds", "2", "--evals", "2", "--no-progress",
+                 "--out", str(tmp_path))
+    assert done.returncode == 0, done.stderr
+    assert "mean ± std" in done.stdout
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["algo"] == "ppo" and results["env"] == "CartPole-v1"
+    assert results["seeds"] == 2 and results["steps"] >= 4096
+    assert results["config"]["num_envs"] == 4 and results["config"]["rollout_length"] == 32
+    assert (tmp_path / "metrics.csv").read_text().startswith("steps,run,")
+    assert (tmp_path / "learning_curve.png").read_bytes().startswith(b"\x89PNG")

@@ -22,8 +22,11 @@ from pgax.agents.actor_critic import ActorCriticConfig
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig(ActorCriticConfig):
-    """PPO with the clip objective; the defaults are the CartPole settings of PureJaxRL/rejax."""
+    """PPO with the clip objective. Defaults: PureJaxRL's CartPole settings with 16 envs and
+    a larger step size (1e-3, annealed), which solved CartPole-v1 in 300k steps for 3 of 3
+    seeds where 2.5e-4 reached 468-489 (BENCHMARKS.md)."""
 
+    learning_rate: float = 1e-3
     surrogate: str = "ratio"
     clip_eps: float | None = 0.2
     epochs: int = 4

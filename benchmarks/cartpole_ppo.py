@@ -1,0 +1,174 @@
+"""PPO on CartPole-v1: pgax against rejax and Stable-Baselines3, same configuration, same run.
+
+    python benchmarks/cartpole_ppo.py [--quick] [--skip-setup] [--json PATH]
+
+Configuration (all three): 16 envs × 128 steps, 4 epochs × 4 minibatches of 512, separate
+64×64 tanh actor and critic, Adam 2.5e-4 annealed linearly, γ 0.99, λ 0.95, clip 0.2, entropy
+0.01, value coefficient 0.5, gradient clip 0.5, advantage normalisation, 500k steps. Each
+library runs in its own virtual environment (rejax 0.1.3 needs gymnax < 1; SB3 takes the CPU
+torch wheel), built by anchors/setup_venvs.sh. Measured, each in a fresh process:
+
+- steps/s of training for 1 seed, and for 8 seeds vmapped (pgax, rejax) — compile excluded;
+- seconds from process start to the first greedy evaluation (10 episodes, every 10,240 steps)
+  with mean return >= 475, compilation and imports included: cold (empty compilation cache)
+  and warm (the cache of the cold run; JAX_COMPILATION_CACHE_DIR for rejax);
+- for pgax: this CPU's matmul throughput, the FLOPs of one iteration, and a profile.
+
+It prints a table with the ratios and writes every number to --json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ANCHORS = HERE / "anchors"
+VENVS = HERE / ".venvs"
+
+
+def run(python: str, script: str, *arguments: str, env: dict | None = None,
+        timeout: float = 1800) -> dict:
+    """Run one measurement in a fresh process; returns its JSON (process_wall_s added)."""
+    with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as handle:
+        out = handle.name
+    started = time.time()
+    command = [python, str(ANCHORS / script), *arguments, "--t0", repr(started), "--json", out]
+    completed = subprocess.run(command, env=dict(os.environ, **(env or {})), timeout=timeout,
+                               capture_output=True, text=True)
+    wall = time.time() - started
+    if completed.returncode != 0:
+        sys.stderr.write(completed.stdout[-2000:] + completed.stderr[-4000:])
+        raise SystemExit(f"{script} {' '.join(arguments)} failed ({completed.returncode})")
+    result = json.loads(Path(out).read_text())
+    Path(out).unlink()
+    result["process_wall_s"] = wall
+    print(f"  {script} {' '.join(arguments)}: {wall:.1f} s", flush=True)
+    return result
+
+
+def ratio(a, b):
+    return None if a is None or b is None or b == 0 else a / b
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="100k steps, for a smoke test")
+    parser.add_argument("--skip-setup", action="store_true", help="use the venvs as they are")
+    parser.add_argument("--json", default=str(HERE / "results" / "cartpole_ppo.json"))
+    args = parser.parse_args()
+
+    if not args.skip_setup:
+        subprocess.run(["bash", str(ANCHORS / "setup_venvs.sh")], check=True)
+    pgax_python = sys.executable
+    rejax_python = str(VENVS / "rejax" / "bin" / "python")
+    sb3_python = str(VENVS / "sb3" / "bin" / "python")
+    steps = ["--steps", "100000" if args.quick else "500000"]
+    results: dict = {
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.processor() or ''}",
+        "python": platform.python_version(),
+    }
+
+    print("hardware and profile (pgax)")
+    results["hardware"] = run(pgax_python, "pgax_ppo.py", "--mode", "hardware")
+    results["profile"] = run(pgax_python, "pgax_ppo.py", "--mode", "profile")
+
+    print("throughput")
+    for name, python in (("pgax", pgax_python), ("rejax", rejax_python)):
+        for seeds in (1, 8):
+            results[f"{name}_throughput_{seeds}"] = run(
+                python, f"{name}_ppo.py", "--mode", "throughput", "--seeds", str(seeds), *steps)
+    results["pgax_throughput_1_xla_defaults_off"] = run(
+        pgax_python, "pgax_ppo.py", "--mode", "throughput", *steps, env={"PGAX_XLA_FLAGS": ""})
+    results["sb3_throughput_1"] = run(sb3_python, "sb3_ppo.py", "--mode", "throughput", *steps)
+
+    print("time to solve")
+    with tempfile.TemporaryDirectory() as pgax_cache, tempfile.TemporaryDirectory() as jax_cache:
+        for when in ("cold", "warm"):
+            results[f"pgax_solve_{when}"] = run(pgax_python, "pgax_ppo.py", "--mode", "solve",
+                                                *steps, env={"PGAX_CACHE_DIR": pgax_cache})
+            results[f"rejax_solve_{when}"] = run(
+                rejax_python, "rejax_ppo.py", "--mode", "solve", *steps,
+                env={"JAX_COMPILATION_CACHE_DIR": jax_cache,
+                     "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"})
+    results["sb3_solve"] = run(sb3_python, "sb3_ppo.py", "--mode", "solve", *steps)
+    results["sb3_solve_zoo"] = run(sb3_python, "sb3_ppo.py", "--mode", "solve", "--zoo")
+
+    table = summarise(results)
+    results["summary"] = table
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.json}")
+    return 0
+
+
+def summarise(r: dict) -> dict:
+    def get(key, field):
+        return r.get(key, {}).get(field)
+
+    rows = {
+        "steps/s, 1 seed": (get("pgax_throughput_1", "steps_per_s"),
+                            get("rejax_throughput_1", "steps_per_s"),
+                            get("sb3_throughput_1", "steps_per_s")),
+        "steps/s, 8 seeds (all seeds)": (get("pgax_throughput_8", "agg_steps_per_s"),
+                                         get("rejax_throughput_8", "agg_steps_per_s"), None),
+        "steps/s, 1 seed, pgax XLA defaults off": (
+            get("pgax_throughput_1_xla_defaults_off", "steps_per_s"),
+            get("rejax_throughput_1", "steps_per_s"), get("sb3_throughput_1", "steps_per_s")),
+        "solve s from process start, cold": (get("pgax_solve_cold", "solve_s"),
+                                             get("rejax_solve_cold", "solve_s"),
+                                             get("sb3_solve", "solve_s")),
+        "solve s from process start, warm cache": (get("pgax_solve_warm", "solve_s"),
+                                                   get("rejax_solve_warm", "solve_s"),
+                                                   get("sb3_solve", "solve_s")),
+        "solve s, cold; SB3 with its zoo config": (get("pgax_solve_cold", "solve_s"), None,
+                                                   get("sb3_solve_zoo", "solve_s")),
+    }
+    print(f"\n{'measure':42s} {'pgax':>10s} {'rejax':>10s} {'SB3':>10s} {'vs rejax':>9s} "
+          f"{'vs SB3':>8s}")
+    summary = {}
+    for label, (ours, rejax, sb3) in rows.items():
+        faster_is_bigger = label.startswith("steps")
+        vs_rejax = ratio(ours, rejax) if faster_is_bigger else ratio(rejax, ours)
+        vs_sb3 = ratio(ours, sb3) if faster_is_bigger else ratio(sb3, ours)
+        summary[label] = dict(pgax=ours, rejax=rejax, sb3=sb3, speedup_vs_rejax=vs_rejax,
+                              speedup_vs_sb3=vs_sb3)
+
+        def fmt(x, digits=0):
+            return f"{x:10,.{digits}f}" if x is not None else f"{'—':>10s}"
+
+        digits = 0 if faster_is_bigger else 2
+        print(f"{label:42s} {fmt(ours, digits)} {fmt(rejax, digits)} {fmt(sb3, digits)} "
+              f"{(f'{vs_rejax:8.2f}×' if vs_rejax else '       —')} "
+              f"{(f'{vs_sb3:7.2f}×' if vs_sb3 else '      —')}")
+    hardware = r.get("hardware", {})
+    flops = hardware.get("flops_per_iteration", {}).get("per_env_step")
+    sps = get("pgax_throughput_1", "steps_per_s")
+    if flops and sps:
+        achieved = flops * sps / 1e9
+        peak = hardware.get("matmul_gflops_512x64x64")
+        summary["flops"] = dict(per_env_step=flops, achieved_gflops=achieved,
+                                matmul_gflops_same_shape=peak,
+                                matmul_gflops_large=hardware.get("matmul_gflops_1024x1024x1024"))
+        print(f"\n{flops / 1e3:.0f} kFLOP per env step; pgax at 1 seed does {achieved:.1f} "
+              f"GFLOP/s against {peak:.0f} GFLOP/s of XLA matmul at the update's shape "
+              f"({hardware.get('matmul_gflops_1024x1024x1024', 0):.0f} at 1024³).")
+    profile = r.get("profile", {})
+    if profile:
+        print(f"profile of 20 iterations ({profile['wall_ms']:.0f} ms): "
+              + ", ".join(f"{k} {v:.0f} ms" for k, v in profile["by_kind_ms"].items())
+              + f"; between operations {profile['dispatch_and_loop_ms']:.0f} ms")
+    return summary
+
+
+if __name__ == "__main__":
+    sys.exit(main())
