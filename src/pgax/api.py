@@ -17,6 +17,7 @@ import dataclasses
 import math
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import jax
@@ -179,7 +180,7 @@ def make_runner(algo: str, env_id, config: ActorCriticConfig | None = None, **ov
 def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=None,
           evals: int = 10, eval_episodes: int = 16, progress: bool = True,
           stop_at_return: float | None = None, config: ActorCriticConfig | None = None,
-          **overrides) -> Run:
+          on_eval: Callable[[int, np.ndarray], object] | None = None, **overrides) -> Run:
     """Train `algo` ("ppo", "a2c", "reinforce") on `env` for `steps` environment steps per run.
 
     `seeds` independent runs (keys split from `seed`) are vmapped; `sweep={"learning_rate":
@@ -187,7 +188,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     `overrides` are config fields (num_envs, rollout_length, epochs, minibatches, learning_rate,
     gamma, gae_lambda, clip_eps, entropy_coef, value_coef, hidden_sizes, ...). After each of the
     `evals` chunks, `eval_episodes` greedy episodes are played per run; with `stop_at_return`,
-    training stops at the first evaluation whose mean over runs reaches it.
+    training stops at the first evaluation whose mean over runs reaches it. `on_eval(steps,
+    returns[runs, episodes])` is called on the host after each evaluation (logging, plots).
     """
     started = time.perf_counter()
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
@@ -253,6 +255,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
             eval_steps.append(done)
             eval_returns.append(returns)
             bar.update(done, runs, float(returns.mean()), time.perf_counter() - train_started)
+            if on_eval is not None:
+                on_eval(done, returns)
             if stop_at_return is not None and returns.mean() >= stop_at_return:
                 solved_at = time.perf_counter() - started
                 break
