@@ -22,10 +22,12 @@ from pgax.agents.actor_critic import ActorCriticConfig
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig(ActorCriticConfig):
-    """PPO with the clip objective. Defaults: PureJaxRL's CartPole settings with 16 envs and
-    a larger step size (1e-3, annealed), which solved CartPole-v1 in 300k steps for 3 of 3
-    seeds where 2.5e-4 reached 468-489 (BENCHMARKS.md)."""
+    """PPO with the clip objective. Defaults: PureJaxRL's CartPole settings (128 steps,
+    4 epochs × 4 minibatches, clip 0.2, entropy 0.01) with 8 envs and a step size of 1e-3,
+    annealed: greedy return 500 on CartPole-v1 after 300k steps in 9 of 9 seeds, where 16
+    envs at 2.5e-4 ended at 468-489 and 16 envs at 1e-3 failed 2 of 9 (BENCHMARKS.md)."""
 
+    num_envs: int = 8
     learning_rate: float = 1e-3
     surrogate: str = "ratio"
     clip_eps: float | None = 0.2
