@@ -103,13 +103,15 @@ class Train:
     """scale rewards by the running std of the discounted return"""
     torso: Literal["mlp", "nature_cnn", "minatar_cnn"] | None = None
     """network torso (CNNs need image observations)"""
+    shared_torso: bool | None = None
+    """one torso under both the policy and the value head (default: separate torsos)"""
     progress: bool = True
     """show a progress bar"""
 
     def overrides(self) -> dict:
         names = ("num_envs", "rollout_length", "epochs", "minibatches", "learning_rate", "gamma",
                  "gae_lambda", "clip_eps", "entropy_coef", "value_coef", "hidden_sizes",
-                 "normalize_observations", "normalize_rewards", "torso")
+                 "normalize_observations", "normalize_rewards", "torso", "shared_torso")
         return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
 
 
