@@ -326,3 +326,13 @@ def test_epoch_orders_are_permutations_with_fresh_minibatches_each_epoch():
     assert np.all(np.abs(overlaps - 0.25) < 0.08)
     # Minibatches mix time steps and environments: not one contiguous run of the rollout.
     assert np.ptp(orders[0][:512] // 16) > 100
+
+
+def test_pgax_environments_plug_into_the_runner_and_aliasing_needs_a_stochastic_policy():
+    kwargs = dict(seeds=2, evals=1, eval_episodes=16, progress=False)
+    stochastic = train("a2c", "ShortCorridor", 20_000, greedy_eval=False, **kwargs)
+    greedy = train("a2c", "ShortCorridor", 20_000, **kwargs)
+    # v* = −11.66 at π(right) = 2 − √2; a deterministic policy never leaves the corridor.
+    assert -20 < stochastic.eval_return_mean < -8
+    assert greedy.eval_return_mean < -500
+    assert stochastic.summary()["eval_policy"] == "stochastic"

@@ -66,6 +66,7 @@ class Run:
     train_s: float
     final_state: object = dataclasses.field(repr=False, default=None)
     solved_at_s: float | None = None
+    greedy_eval: bool = True
 
     @property
     def runs(self) -> int:
@@ -100,6 +101,7 @@ class Run:
             "eval_return_mean": self.eval_return_mean,
             "eval_return_std": self.eval_return_std,
             "eval_episodes": int(self.eval_returns.shape[-1]),
+            "eval_policy": "greedy" if self.greedy_eval else "stochastic",
             "wall_clock_s": self.wall_clock_s,
             "compile_s": self.compile_s,
             "train_s": self.train_s,
@@ -180,14 +182,17 @@ def make_runner(algo: str, env_id, config: ActorCriticConfig | None = None, **ov
 def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=None,
           evals: int = 10, eval_episodes: int = 16, progress: bool = True,
           stop_at_return: float | None = None, config: ActorCriticConfig | None = None,
-          on_eval: Callable[[int, np.ndarray], object] | None = None, **overrides) -> Run:
+          on_eval: Callable[[int, np.ndarray], object] | None = None, greedy_eval: bool = True,
+          **overrides) -> Run:
     """Train `algo` ("ppo", "a2c", "reinforce") on `env` for `steps` environment steps per run.
 
     `seeds` independent runs (keys split from `seed`) are vmapped; `sweep={"learning_rate":
     [1e-3, 3e-4]}` adds a hyper-parameter axis (values zipped), giving len × seeds runs.
     `overrides` are config fields (num_envs, rollout_length, epochs, minibatches, learning_rate,
     gamma, gae_lambda, clip_eps, entropy_coef, value_coef, hidden_sizes, ...). After each of the
-    `evals` chunks, `eval_episodes` greedy episodes are played per run; with `stop_at_return`,
+    `evals` chunks, `eval_episodes` episodes are played per run, greedily unless
+    `greedy_eval=False` (an aliased problem such as ShortCorridor needs the stochastic policy
+    the lecture argues for: its greedy policy never reaches the goal); with `stop_at_return`,
     training stops at the first evaluation whose mean over runs reaches it. `on_eval(steps,
     returns[runs, episodes])` is called on the host after each evaluation (logging, plots).
     """
@@ -221,7 +226,7 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
 
     def train_chunk(state, eval_key):
         state, metrics = runner.run(state, chunk)
-        returns = runner.evaluate(state.agent, eval_key, eval_episodes)
+        returns = runner.evaluate(state.agent, eval_key, eval_episodes, greedy=greedy_eval)
         return state, metrics, returns
 
     compile_started = time.perf_counter()
@@ -266,7 +271,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                steps=eval_steps[-1], metrics=metrics,
                eval_steps=np.asarray(eval_steps), eval_returns=np.stack(eval_returns),
                wall_clock_s=time.perf_counter() - started, compile_s=compile_s,
-               train_s=train_s, final_state=state, solved_at_s=solved_at)
+               train_s=train_s, final_state=state, solved_at_s=solved_at,
+               greedy_eval=greedy_eval)
 
 
 def run_sharding(runs: int):

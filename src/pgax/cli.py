@@ -74,7 +74,9 @@ class Train:
     evals: int = 10
     """evaluations during training (each after a compiled chunk of training)"""
     eval_episodes: int = 16
-    """greedy evaluation episodes per seed at each evaluation"""
+    """evaluation episodes per seed at each evaluation"""
+    greedy_eval: bool = True
+    """evaluate the greedy policy (argmax / mean action); --no-greedy-eval samples from π"""
     num_envs: int | None = None
     """parallel environments per seed"""
     rollout_length: int | None = None
@@ -123,13 +125,14 @@ def run_train(config: Train) -> dict:
 
     run = train(config.algo, config.env, config.steps, config.seeds, seed=config.seed,
                 evals=config.evals, eval_episodes=config.eval_episodes,
+                greedy_eval=config.greedy_eval,
                 progress=config.progress, **config.overrides())
     out = config.out if config.out is not None else Path("runs") / f"{config.algo}-{config.env}"
     run.save(out)
     summary = run.summary()
     table = Table(title=f"{config.algo} on {run.env}: {summary['steps']:,} steps × {run.runs} runs")
     table.add_column("seed", justify="right")
-    table.add_column("eval return (greedy)", justify="right")
+    table.add_column(f"eval return ({summary['eval_policy']})", justify="right")
     for index, value in enumerate(summary["eval_return_per_seed"]):
         table.add_row(str(index), f"{value:.1f}")
     table.add_row("mean ± std",

@@ -27,7 +27,8 @@ def learning_curve(run, path: Path) -> None:
     figure, axis = plt.subplots(figsize=(6.4, 4.0))
     per_run_eval = run.eval_returns.mean(axis=-1)  # [evals, runs]
     mean, low, high = mean_and_band(per_run_eval)
-    axis.plot(run.eval_steps, mean, marker="o", label=f"evaluation (greedy), {run.runs} runs")
+    policy = "greedy" if run.greedy_eval else "stochastic"
+    axis.plot(run.eval_steps, mean, marker="o", label=f"evaluation ({policy}), {run.runs} runs")
     axis.fill_between(run.eval_steps, low, high, alpha=0.25)
     train = run.metrics.get("episode_return")
     if train is not None and np.isfinite(train).any():
