@@ -280,11 +280,10 @@ def test_gaussian_heads_for_box_actions_and_their_log_probability():
         np.testing.assert_allclose(log_probs, expected, rtol=1e-5, atol=1e-5)
 
 
-def test_ppo_learns_cartpole_far_above_a_random_policy():
-    # A random policy balances CartPole for about 22 steps.
-    run = train("ppo", "CartPole-v1", 100_000, seeds=2, learning_rate=1e-3, progress=False,
-                evals=4)
-    assert run.eval_return_mean >= 400
+def test_ppo_solves_cartpole_with_its_defaults():
+    # A random policy balances CartPole for about 22 steps; 475 is "solved".
+    run = train("ppo", "CartPole-v1", 300_000, seeds=2, progress=False, evals=2)
+    assert run.eval_return_mean >= 475
 
 
 def test_a2c_and_reinforce_improve_on_cartpole():
