@@ -72,12 +72,14 @@ def _batch(key, agent, state, steps=6, envs_=2):
     keys = jax.random.split(key, 6)
     obs = jax.random.normal(keys[0], (steps, envs_, *agent.observation_shape))
     noise = agent.action_noise(keys[1], (steps, envs_))
-    actions, log_probs, values = jax.vmap(lambda o, n: agent.act(state, o, n))(obs, noise)
+    actions, log_probs, values, outputs = jax.vmap(lambda o, n: agent.act(state, o, n))(obs,
+                                                                                        noise)
     rewards = jax.random.normal(keys[2], (steps, envs_))
     terminated = jax.random.bernoulli(keys[3], 0.2, (steps, envs_))
     truncated = jnp.logical_and(jax.random.bernoulli(keys[4], 0.2, (steps, envs_)), ~terminated)
     next_obs = jax.random.normal(keys[5], obs.shape)
-    return Batch(obs, actions, log_probs, values, rewards, terminated, truncated, next_obs)
+    return Batch(obs, actions, log_probs, values, rewards, terminated, truncated, next_obs,
+                 outputs)
 
 
 def _reference_advantages(rewards, discounts, values, next_values, lam, truncated):
@@ -142,7 +144,7 @@ def test_gradient_on_a_tiny_batch_is_the_formula(algo):
     np.testing.assert_array_equal(np.asarray(weights_agent), mask)
     minibatch = tuple(x.reshape((-1, *x.shape[2:])) for x in (
         batch.observations, batch.actions, batch.log_probs, batch.values, advantages,
-        targets_agent, weights_agent))
+        targets_agent, weights_agent, batch.policy_outputs))
     got = jax.grad(lambda p: agent.loss(p, state.hyper, minibatch)[0])(state.params)
     want = jax.grad(formula)(state.params)
     for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
@@ -271,7 +273,7 @@ def test_gaussian_heads_for_box_actions_and_their_log_probability():
         state = agent.init(jax.random.PRNGKey(0), 1)
         obs = jnp.ones((5, 3))
         noise = jax.random.normal(jax.random.PRNGKey(1), (5, 1))
-        actions, log_probs, _ = agent.act(state, obs, noise)
+        actions, log_probs, _, _ = agent.act(state, obs, noise)
         outputs, _ = agent.policy_outputs(state.params, obs)
         mean, log_std = outputs[:, :1], outputs[:, 1:]
         np.testing.assert_allclose(log_std, -0.5, atol=0.05)
@@ -335,3 +337,53 @@ def test_pgax_environments_plug_into_the_runner_and_aliasing_needs_a_stochastic_
     assert -20 < stochastic.eval_return_mean < -8
     assert greedy.eval_return_mean < -500
     assert stochastic.summary()["eval_policy"] == "stochastic"
+
+
+def test_adaptive_kl_rule_halves_doubles_or_keeps_beta():
+    from pgax.core.losses import adaptive_kl_coefficient
+
+    target = 0.01
+    cases = [(0.001, 0.5), (0.0066, 0.5), (0.0067, 1.0), (0.01, 1.0), (0.0149, 1.0),
+             (0.0151, 2.0), (0.2, 2.0)]
+    for kl, factor in cases:
+        assert float(adaptive_kl_coefficient(1.0, kl, target)) == pytest.approx(factor), kl
+
+
+def test_exact_kl_of_head_outputs_matches_distrax():
+    import distrax
+
+    from pgax.nets.networks import kl_divergence
+
+    key_p, key_q = jax.random.split(jax.random.PRNGKey(3))
+    p, q = jax.random.normal(key_p, (5, 4)), jax.random.normal(key_q, (5, 4))
+    discrete = ActionSpec("discrete", num_actions=4)
+    want = distrax.Categorical(logits=p).kl_divergence(distrax.Categorical(logits=q))
+    np.testing.assert_allclose(kl_divergence(discrete, p, q), want, rtol=1e-5, atol=1e-6)
+    continuous = ActionSpec("continuous", action_dim=2, low=(-1.0, -1.0), high=(1.0, 1.0))
+    gaussian_p = distrax.MultivariateNormalDiag(p[:, :2], jnp.exp(p[:, 2:]))
+    gaussian_q = distrax.MultivariateNormalDiag(q[:, :2], jnp.exp(q[:, 2:]))
+    np.testing.assert_allclose(kl_divergence(continuous, p, q),
+                               gaussian_p.kl_divergence(gaussian_q), rtol=1e-5, atol=1e-5)
+
+
+def test_ppo_kl_update_moves_beta_by_the_kl_it_measures():
+    from pgax.core.losses import adaptive_kl_coefficient
+    from pgax.nets.networks import kl_divergence
+
+    agent = _agent("ppo_kl", num_envs=2, rollout_length=6, minibatches=2, learning_rate=3e-2,
+                   kl_coef=0.5)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    batch = _batch(jax.random.PRNGKey(4), agent, state)
+    after, metrics = agent.update(state, batch, jax.random.PRNGKey(5))
+    outputs, _ = agent.policy_outputs(after.params, batch.observations.reshape(-1, 4))
+    d = float(jnp.mean(kl_divergence(agent.action_spec,
+                                     batch.policy_outputs.reshape(-1, 3), outputs)))
+    assert float(metrics["kl_after_update"]) == pytest.approx(d, rel=1e-4)
+    assert d > 0
+    assert float(after.kl_coef) == pytest.approx(float(adaptive_kl_coefficient(0.5, d, 0.01)))
+    assert float(after.kl_coef) != 0.5  # this step size moves π far enough to change β
+
+
+def test_ppo_kl_learns_cartpole_far_above_a_random_policy():
+    run = train("ppo_kl", "CartPole-v1", 150_000, seeds=2, progress=False, evals=2)
+    assert run.eval_return_mean >= 150  # a random policy: about 22

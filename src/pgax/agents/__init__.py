@@ -19,13 +19,14 @@ from pgax.agents.actor_critic import (
     complete_episode_mask,
     explained_variance,
 )
-from pgax.agents.ppo import PPOConfig
+from pgax.agents.ppo import PPOConfig, PPOKLConfig
 from pgax.agents.reinforce import ReinforceConfig
 from pgax.errors import ConfigError
 
 CONFIGS: dict[str, type[ActorCriticConfig]] = {
     "a2c": A2CConfig,
     "ppo": PPOConfig,
+    "ppo_kl": PPOKLConfig,
     "reinforce": ReinforceConfig,
 }
 
@@ -55,6 +56,7 @@ __all__ = [
     "Batch",
     "Hyper",
     "PPOConfig",
+    "PPOKLConfig",
     "ReinforceConfig",
     "complete_episode_mask",
     "explained_variance",

@@ -20,9 +20,11 @@ Schulman et al. 2016 and 2017):
    on  L = L_π + c_v L_v − c_H H[π],  with
    L_π = −mean(sg(A) ln π(A|S))                 (`surrogate="log_prob"`, A2C / REINFORCE), or
    L_π = −mean(min(r A, clip(r, 1±ε) A))         (`surrogate="ratio"`, PPO; ε=None: −mean(r A)),
-   r = π(A|S)/π_old(A|S). At r = 1 the gradients of the two surrogates are equal, which is why
-   PPO with one epoch, one minibatch and no clipping performs exactly A2C's update
-   (Huang et al. 2022, arXiv 2205.09123).
+   r = π(A|S)/π_old(A|S), plus β·mean KL(π_old(·|S)‖π(·|S)) when `kl_coef` β > 0 (PPO's KL
+   penalty; with `kl_target` d_targ, β halves or doubles after each update by the adaptive
+   rule of Schulman et al. 2017, §4). At r = 1 the gradients of the two surrogates are
+   equal, which is why PPO with one epoch, one minibatch and no clipping performs exactly
+   A2C's update (Huang et al. 2022, arXiv 2205.09123).
 
 Numeric hyper-parameters that may differ between vmapped runs (a sweep) live in the state
 (`Hyper`), not in the static config.
@@ -39,7 +41,13 @@ import jax.numpy as jnp
 import optax
 from jax.flatten_util import ravel_pytree
 
-from pgax.core.losses import entropy_loss, policy_gradient_loss, ppo_clip_loss, td_value_loss
+from pgax.core.losses import (
+    adaptive_kl_coefficient,
+    entropy_loss,
+    policy_gradient_loss,
+    ppo_clip_loss,
+    td_value_loss,
+)
 from pgax.core.normalization import RunningMeanStd, running_mean_std
 from pgax.core.returns import gae
 from pgax.errors import ConfigError
@@ -48,6 +56,7 @@ from pgax.nets.networks import (
     ActorCriticNetwork,
     NetworkConfig,
     entropy,
+    kl_divergence,
     log_prob,
 )
 
@@ -110,6 +119,8 @@ class ActorCriticConfig(NetworkConfig):
     max_grad_norm: float | None = 0.5
     normalize_observations: bool = False
     normalize_rewards: bool = False
+    kl_coef: float = 0.0
+    kl_target: float | None = None
 
     def __post_init__(self):
         super().__post_init__()
@@ -126,6 +137,12 @@ class ActorCriticConfig(NetworkConfig):
         _positive("max_grad_norm", self.max_grad_norm, allow_none=True)
         _non_negative("entropy_coef", self.entropy_coef)
         _non_negative("value_coef", self.value_coef)
+        _non_negative("kl_coef", self.kl_coef)
+        _positive("kl_target", self.kl_target, allow_none=True)
+        if self.kl_target is not None and self.kl_coef <= 0:
+            raise ConfigError(
+                f"kl_target is {self.kl_target!r} with kl_coef {self.kl_coef!r}; the adaptive "
+                "rule halves or doubles β, so it needs a starting kl_coef > 0.")
         if self.surrogate == "log_prob" and self.clip_eps is not None:
             raise ConfigError(
                 f"clip_eps is {self.clip_eps!r} with surrogate='log_prob'; clipping acts on the "
@@ -168,6 +185,7 @@ class AgentState(NamedTuple):
     return_stats: RunningMeanStd
     updates: jax.Array  # gradient steps taken so far
     hyper: Hyper
+    kl_coef: jax.Array  # β of the KL penalty; changes when the adaptive rule is on
 
 
 class Batch(NamedTuple):
@@ -181,6 +199,7 @@ class Batch(NamedTuple):
     terminated: jax.Array
     truncated: jax.Array
     next_observations: jax.Array  # the true S_{t+1}, before any automatic reset
+    policy_outputs: jax.Array  # π_old's head output at S_t (for the exact KL to π_old)
 
 
 def complete_episode_mask(terminated, truncated):
@@ -251,6 +270,7 @@ class ActorCriticAgent:
             updates=jnp.zeros((), jnp.int32),
             hyper=Hyper(**{k: jnp.asarray(values[k], jnp.float32) for k in SWEEPABLE},
                         total_updates=jnp.asarray(total, jnp.float32)),
+            kl_coef=jnp.asarray(self.config.kl_coef, jnp.float32),
         )
 
     def policy_outputs(self, params, observations):
@@ -265,7 +285,7 @@ class ActorCriticAgent:
         else:
             mean, log_std = jnp.split(outputs, 2, axis=-1)
             actions = mean + jnp.exp(log_std) * noise
-        return actions, log_prob(self.action_spec, outputs, actions), values
+        return actions, log_prob(self.action_spec, outputs, actions), values, outputs
 
     def action_noise(self, key, shape: tuple[int, ...]):
         """The randomness for a rollout's actions, [*shape, A], drawn in one call."""
@@ -293,8 +313,9 @@ class ActorCriticAgent:
             mask = jnp.ones_like(advantages)
         return advantages, targets, mask
 
-    def loss(self, params, hyper: Hyper, minibatch):
-        observations, actions, old_log_probs, old_values, advantages, targets, weights = minibatch
+    def loss(self, params, hyper: Hyper, minibatch, kl_coef=0.0):
+        (observations, actions, old_log_probs, old_values, advantages, targets, weights,
+         old_outputs) = minibatch
         outputs, values = self.policy_outputs(params, observations)
         log_probs = log_prob(self.action_spec, outputs, actions)
         # weights sum to the minibatch size, so every weighted mean is a mean over used samples.
@@ -319,14 +340,19 @@ class ActorCriticAgent:
             value_loss = 0.5 * jnp.mean(weights * jnp.maximum(
                 (values - targets) ** 2, (clipped - jax.lax.stop_gradient(targets)) ** 2))
         entropies = entropy(self.action_spec, outputs)
+        kl = jnp.mean(weights * kl_divergence(self.action_spec,
+                                              jax.lax.stop_gradient(old_outputs), outputs))
         total = (policy_loss + hyper.value_coef * value_loss
                  + hyper.entropy_coef * entropy_loss(entropies, weights))
+        if self.config.kl_coef > 0:
+            total = total + kl_coef * kl
         metrics = {
             "policy_loss": policy_loss,
             "value_loss": value_loss,
             "entropy": jnp.mean(weights * entropies),
             # KL(π_old‖π) ≈ E[(r − 1) − ln r] (Schulman's unbiased, non-negative estimator).
             "approx_kl": jnp.mean(weights * ((ratio - 1.0) - log_ratio)),
+            "kl": kl,
             "clip_fraction": (jnp.mean(weights * (jnp.abs(ratio - 1.0) > self.config.clip_eps))
                               if self.config.clip_eps is not None else jnp.zeros(())),
         }
@@ -339,7 +365,8 @@ class ActorCriticAgent:
         return state.hyper.learning_rate * jnp.maximum(fraction, 0.0)
 
     def gradient_step(self, state: AgentState, minibatch):
-        grads, metrics = jax.grad(self.loss, has_aux=True)(state.params, state.hyper, minibatch)
+        grads, metrics = jax.grad(self.loss, has_aux=True)(state.params, state.hyper, minibatch,
+                                                           state.kl_coef)
         # The optimiser works on one flat vector: a handful of XLA ops instead of a handful per
         # parameter array, which on a CPU is most of the cost of a small network's step.
         flat_grads, _ = ravel_pytree(grads)
@@ -361,7 +388,7 @@ class ActorCriticAgent:
         size = batch.rewards.size
         flat = tuple(x.reshape((size, *x.shape[2:])) for x in (
             batch.observations, batch.actions, batch.log_probs, batch.values,
-            advantages, targets, weights))
+            advantages, targets, weights, batch.policy_outputs))
         minibatches = self.config.minibatches
 
         def epoch(state, order):
@@ -375,6 +402,14 @@ class ActorCriticAgent:
             orders = jnp.broadcast_to(jnp.arange(size), (epochs, size))
         state, metrics = jax.lax.scan(epoch, state, orders)
         metrics = jax.tree.map(jnp.mean, metrics)
+        if self.config.kl_target is not None:
+            # d = KL(π_old‖π_new) over the whole batch, after all epochs (PPO §4).
+            outputs, _ = self.policy_outputs(state.params, flat[0])
+            d = jnp.mean(kl_divergence(self.action_spec, flat[7], outputs))
+            state = state._replace(kl_coef=adaptive_kl_coefficient(
+                state.kl_coef, d, self.config.kl_target))
+            metrics["kl_after_update"] = d
+        metrics["kl_coef"] = state.kl_coef
         metrics["explained_variance"] = explained_variance(batch.values, targets)
         metrics["learning_rate"] = self.learning_rate(state)
         return state, metrics

@@ -34,3 +34,18 @@ class PPOConfig(ActorCriticConfig):
     epochs: int = 4
     minibatches: int = 4
     normalize_advantages: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOKLConfig(PPOConfig):
+    """PPO's adaptive-KL-penalty variant (Schulman et al. 2017, §4, eq. 8):
+
+        L^KLPEN(θ) = −E_t[ r_t(θ) Â_t − β KL(π_old(·|S_t) ‖ π_θ(·|S_t)) ],
+
+    no clipping; after each update d = E_t[KL(π_old‖π_θ)] over the whole batch, and
+    β ← β/2 if d < d_targ/1.5, β ← 2β if d > 1.5·d_targ (β₀ = 1, d_targ = 0.01 as in the paper).
+    """
+
+    clip_eps: float | None = None
+    kl_coef: float = 1.0
+    kl_target: float | None = 0.01

@@ -83,3 +83,14 @@ def ppo_clip_loss(ratios, advantages, clip_eps: float = 0.2, weights=None):
     unclipped = ratios * advantages
     clipped = jnp.clip(ratios, 1.0 - clip_eps, 1.0 + clip_eps) * advantages
     return _weighted_mean(-jnp.minimum(unclipped, clipped), weights)
+
+
+def adaptive_kl_coefficient(beta, kl, target):
+    """PPO's adaptive KL penalty: β/2 if d < d_targ/1.5, 2β if d > 1.5·d_targ, else β.
+
+    d is the mean KL(π_old‖π) measured after the update; the penalised objective is
+    E[r_t A_t] − β KL(π_old‖π). Source: Schulman et al. (2017), arXiv 1707.06347, §4.
+    """
+    beta = jnp.asarray(beta)
+    return jnp.where(kl < target / 1.5, beta / 2.0,
+                     jnp.where(kl > 1.5 * target, beta * 2.0, beta))

@@ -228,6 +228,23 @@ def entropy(spec: ActionSpec, outputs):
     return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e), axis=-1)
 
 
+def kl_divergence(spec: ActionSpec, p_outputs, q_outputs):
+    """KL(p‖q) between the policies two head outputs describe, in closed form.
+
+    Softmax: Σ_a p(a) (ln p(a) − ln q(a)). Diagonal Gaussians:
+    Σ_i [ ln(σ_q/σ_p) + (σ_p² + (μ_p − μ_q)²)/(2σ_q²) − ½ ].
+    """
+    if spec.discrete:
+        log_p = jax.nn.log_softmax(p_outputs, axis=-1)
+        log_q = jax.nn.log_softmax(q_outputs, axis=-1)
+        return jnp.sum(jnp.exp(log_p) * (log_p - log_q), axis=-1)
+    mean_p, log_std_p = jnp.split(p_outputs, 2, axis=-1)
+    mean_q, log_std_q = jnp.split(q_outputs, 2, axis=-1)
+    var_p, var_q = jnp.exp(2 * log_std_p), jnp.exp(2 * log_std_q)
+    terms = log_std_q - log_std_p + (var_p + (mean_p - mean_q) ** 2) / (2 * var_q) - 0.5
+    return jnp.sum(terms, axis=-1)
+
+
 def greedy_action(spec: ActionSpec, outputs):
     """argmax_a π(a|s) for a softmax policy; the mean μ(s) for a Gaussian."""
     if spec.discrete:

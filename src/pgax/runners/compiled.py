@@ -92,7 +92,7 @@ class CompiledRunner:
         def step(carry, xs):
             agent_state, env_state, obs, ep_return, ep_length, disc_return, tally = carry
             noise_t, keys_t, reset_raw_t, reset_state_t = xs
-            actions, log_probs, values = self.agent.act(agent_state, obs, noise_t)
+            actions, log_probs, values, outputs = self.agent.act(agent_state, obs, noise_t)
             raw_next, next_state, reward, terminated, _ = step_env(
                 keys_t, env_state, clip_to_bounds(spec, actions), params)
             reward = jnp.asarray(reward, jnp.float32)
@@ -125,7 +125,7 @@ class CompiledRunner:
             ep_return = jnp.where(done, 0.0, ep_return)
             ep_length = jnp.where(done, 0, ep_length)
             transition = Batch(obs, actions, log_probs, values, train_reward, terminated,
-                               truncated, next_obs)
+                               truncated, next_obs, outputs)
             return (agent_state, env_state, obs_after, ep_return, ep_length, disc_return,
                     tally), transition
 
@@ -179,8 +179,8 @@ class CompiledRunner:
                 actions = greedy_action(spec, outputs)
             else:
                 noise = self.agent.action_noise(step_key, (episodes,))
-                actions, _, _ = self.agent.act(agent_state, self._observe(agent_state, raw),
-                                               noise)
+                actions, _, _, _ = self.agent.act(
+                    agent_state, self._observe(agent_state, raw), noise)
             keys = jax.random.split(jax.random.fold_in(step_key, 1), episodes)
             raw, env_state, reward, terminated, _ = step_env(
                 keys, env_state, clip_to_bounds(spec, actions), params)
