@@ -387,3 +387,53 @@ def test_ppo_kl_update_moves_beta_by_the_kl_it_measures():
 def test_ppo_kl_learns_cartpole_far_above_a_random_policy():
     run = train("ppo_kl", "CartPole-v1", 150_000, seeds=2, progress=False, evals=2)
     assert run.eval_return_mean >= 150  # a random policy: about 22
+
+
+def _pendulum_batch(agent, state, reward):
+    key = jax.random.PRNGKey(6)
+    batch = _batch(key, agent, state)
+    return batch._replace(rewards=jnp.full_like(batch.rewards, reward),
+                          terminated=jnp.zeros_like(batch.terminated),
+                          truncated=jnp.zeros_like(batch.truncated))
+
+
+def test_cacla_actor_moves_only_when_the_td_error_is_positive():
+    spec = ActionSpec("continuous", action_dim=1, low=(-2.0,), high=(2.0,))
+    agent = _agent("cacla", spec=spec, shape=(3,), num_envs=2, rollout_length=6,
+                   learning_rate=1e-2)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    actor = ("actor_torso", "policy_head")
+    # Rewards of −100 make every δ = r + γ v' − v negative: the actor must not move at all.
+    after, _ = agent.update(state, _pendulum_batch(agent, state, -100.0), jax.random.PRNGKey(1))
+    for name in actor:
+        for x, y in zip(jax.tree.leaves(state.params["params"][name]),
+                        jax.tree.leaves(after.params["params"][name]), strict=True):
+            np.testing.assert_array_equal(x, y)
+    critic_moved = any(not np.array_equal(x, y) for x, y in zip(
+        jax.tree.leaves(state.params["params"]["critic_torso"]),
+        jax.tree.leaves(after.params["params"]["critic_torso"]), strict=True))
+    assert critic_moved
+    # Rewards of +100: every δ > 0, and the actor's mean moves towards the actions taken.
+    batch = _pendulum_batch(agent, state, 100.0)
+    after, _ = agent.update(state, batch, jax.random.PRNGKey(1))
+    obs = batch.observations.reshape(-1, 3)
+    before_mean = agent.policy_outputs(state.params, obs)[0][:, 0]
+    after_mean = agent.policy_outputs(after.params, obs)[0][:, 0]
+    actions = batch.actions.reshape(-1)
+    assert float(jnp.mean((actions - after_mean) ** 2)) < float(
+        jnp.mean((actions - before_mean) ** 2))
+
+
+def test_cacla_var_repeats_the_update_by_td_error_over_its_std():
+    spec = ActionSpec("continuous", action_dim=1, low=(-2.0,), high=(2.0,))
+    agent = _agent("cacla", spec=spec, shape=(3,), cacla_variance=True,
+                   cacla_variance_rate=0.5)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    deltas = jnp.array([[-1.0, 0.5], [2.0, 3.5]])
+    gate, after = agent.cacla_gate(state, deltas)
+    variance = 0.5 * 1.0 + 0.5 * float(jnp.mean(deltas**2))
+    assert float(after.td_variance) == pytest.approx(variance)
+    expected = np.where(np.asarray(deltas) > 0, np.ceil(np.asarray(deltas) / variance**0.5), 0)
+    np.testing.assert_allclose(gate, expected)
+    with pytest.raises(ConfigError, match="Discrete"):
+        train("cacla", "CartPole-v1", 10_000, progress=False)

@@ -169,6 +169,11 @@ def make_runner(algo: str, env_id, config: ActorCriticConfig | None = None, **ov
         raise ConfigError(
             f"torso is {config.torso!r}, which needs image observations [H, W, C]; {name} "
             f"observes shape {shape}; use torso='mlp'.")
+    if config.surrogate == "cacla" and spec.discrete:
+        raise ConfigError(
+            f"{algo} moves a continuous action towards better actions; {name} has a Discrete "
+            "action space. Use it on a Box action space (Pendulum-v1, "
+            "MountainCarContinuous-v0), or ppo/a2c/reinforce for discrete actions.")
     limit = getattr(env_params, "max_steps_in_episode", None)
     if config.returns == "monte_carlo" and limit is not None and config.rollout_length < limit:
         raise ConfigError(

@@ -57,9 +57,10 @@ class Train:
     Writes results.json, metrics.csv and learning_curve.png to --out and prints a table.
     Hyper-parameters left unset take the algorithm's defaults (see docs/agents.md)."""
 
-    algo: tyro.conf.Positional[Literal["ppo", "ppo_kl", "a2c", "reinforce"]]
+    algo: tyro.conf.Positional[Literal["ppo", "ppo_kl", "a2c", "reinforce", "cacla"]]
     """the algorithm: ppo (clipped surrogate), ppo_kl (PPO's adaptive KL penalty), a2c (n-step
-    advantage actor-critic), reinforce (Monte-Carlo returns with a learned baseline)"""
+    advantage actor-critic), reinforce (Monte-Carlo returns with a learned baseline), cacla
+    (continuous actor-critic learning automaton; Box actions)"""
     env: str = "CartPole-v1"
     """environment id: a pgax environment or any gymnax id (CartPole-v1, Acrobot-v1,
     Pendulum-v1, MountainCarContinuous-v0, Breakout-MinAtar, ...)"""

@@ -19,12 +19,14 @@ from pgax.agents.actor_critic import (
     complete_episode_mask,
     explained_variance,
 )
+from pgax.agents.cacla import CACLAConfig
 from pgax.agents.ppo import PPOConfig, PPOKLConfig
 from pgax.agents.reinforce import ReinforceConfig
 from pgax.errors import ConfigError
 
 CONFIGS: dict[str, type[ActorCriticConfig]] = {
     "a2c": A2CConfig,
+    "cacla": CACLAConfig,
     "ppo": PPOConfig,
     "ppo_kl": PPOKLConfig,
     "reinforce": ReinforceConfig,
@@ -54,6 +56,7 @@ __all__ = [
     "ActorCriticConfig",
     "AgentState",
     "Batch",
+    "CACLAConfig",
     "Hyper",
     "PPOConfig",
     "PPOKLConfig",

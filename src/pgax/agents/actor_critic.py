@@ -121,6 +121,8 @@ class ActorCriticConfig(NetworkConfig):
     normalize_rewards: bool = False
     kl_coef: float = 0.0
     kl_target: float | None = None
+    cacla_variance: bool = False
+    cacla_variance_rate: float = 0.001
 
     def __post_init__(self):
         super().__post_init__()
@@ -131,7 +133,13 @@ class ActorCriticConfig(NetworkConfig):
         _unit("gae_lambda", self.gae_lambda)
         _choice("optimizer", self.optimizer, ("adam", "rmsprop"))
         _choice("returns", self.returns, ("gae", "monte_carlo"))
-        _choice("surrogate", self.surrogate, ("ratio", "log_prob"))
+        _choice("surrogate", self.surrogate, ("ratio", "log_prob", "cacla"))
+        if self.surrogate == "cacla" and (self.clip_eps is not None
+                                          or self.normalize_advantages):
+            raise ConfigError(
+                "surrogate='cacla' moves the mean towards actions whose TD error is positive; "
+                "it needs clip_eps=None and normalize_advantages=False.")
+        _positive("cacla_variance_rate", self.cacla_variance_rate)
         _positive("clip_eps", self.clip_eps, allow_none=True)
         _positive("value_clip_eps", self.value_clip_eps, allow_none=True)
         _positive("max_grad_norm", self.max_grad_norm, allow_none=True)
@@ -186,6 +194,7 @@ class AgentState(NamedTuple):
     updates: jax.Array  # gradient steps taken so far
     hyper: Hyper
     kl_coef: jax.Array  # β of the KL penalty; changes when the adaptive rule is on
+    td_variance: jax.Array  # CACLA+Var's running variance of the TD error
 
 
 class Batch(NamedTuple):
@@ -271,6 +280,7 @@ class ActorCriticAgent:
             hyper=Hyper(**{k: jnp.asarray(values[k], jnp.float32) for k in SWEEPABLE},
                         total_updates=jnp.asarray(total, jnp.float32)),
             kl_coef=jnp.asarray(self.config.kl_coef, jnp.float32),
+            td_variance=jnp.ones((), jnp.float32),
         )
 
     def policy_outputs(self, params, observations):
@@ -326,7 +336,12 @@ class ActorCriticAgent:
             advantages = (advantages - mean) / (std + 1e-8)
         log_ratio = log_probs - old_log_probs
         ratio = jnp.exp(log_ratio)
-        if self.config.surrogate == "log_prob":
+        if self.config.surrogate == "cacla":
+            # advantages hold CACLA's gate: 0 where δ ≤ 0, else 1 (or ⌈δ/√var⌉ with Var).
+            mean = jnp.split(outputs, 2, axis=-1)[0]
+            squared = jnp.sum((jax.lax.stop_gradient(actions) - mean) ** 2, axis=-1)
+            policy_loss = 0.5 * jnp.mean(weights * jax.lax.stop_gradient(advantages) * squared)
+        elif self.config.surrogate == "log_prob":
             policy_loss = policy_gradient_loss(log_probs, advantages, weights)
         elif self.config.clip_eps is None:
             policy_loss = -jnp.mean(weights * ratio * jax.lax.stop_gradient(advantages))
@@ -358,6 +373,22 @@ class ActorCriticAgent:
         }
         return total, metrics
 
+    def cacla_gate(self, state: AgentState, deltas):
+        """CACLA's actor weights from the TD errors δ_t (van Hasselt & Wiering 2007).
+
+        CACLA: 1 where δ_t > 0, else 0 — the actor moves towards the action taken only when
+        it turned out better than expected. CACLA+Var: var ← (1 − β) var + β δ², here once per
+        batch with the batch's mean δ², and the update is repeated ⌈δ_t/√var⌉ times, which a
+        batch gradient step does by weighting the sample by that count.
+        """
+        better = deltas > 0
+        if not self.config.cacla_variance:
+            return better.astype(jnp.float32), state
+        rate = self.config.cacla_variance_rate
+        variance = (1.0 - rate) * state.td_variance + rate * jnp.mean(deltas**2)
+        repeats = jnp.ceil(deltas / jnp.sqrt(variance + 1e-8))
+        return jnp.where(better, repeats, 0.0), state._replace(td_variance=variance)
+
     def learning_rate(self, state: AgentState):
         if not self.config.anneal_lr:
             return state.hyper.learning_rate
@@ -385,6 +416,8 @@ class ActorCriticAgent:
     def update(self, state: AgentState, batch: Batch, key):
         """`epochs` × `minibatches` gradient steps on one rollout; returns (state, metrics)."""
         advantages, targets, weights = self.advantages(state, batch)
+        if self.config.surrogate == "cacla":
+            advantages, state = self.cacla_gate(state, advantages)
         size = batch.rewards.size
         flat = tuple(x.reshape((size, *x.shape[2:])) for x in (
             batch.observations, batch.actions, batch.log_probs, batch.values,
