@@ -437,3 +437,9 @@ def test_cacla_var_repeats_the_update_by_td_error_over_its_std():
     np.testing.assert_allclose(gate, expected)
     with pytest.raises(ConfigError, match="Discrete"):
         train("cacla", "CartPole-v1", 10_000, progress=False)
+
+
+def test_cacla_learns_pendulum_far_above_a_random_policy():
+    run = train("cacla", "Pendulum-v1", 300_000, seeds=1, progress=False, evals=1, gamma=0.95,
+                normalize_observations=True, normalize_rewards=True)
+    assert run.eval_return_mean > -700  # a uniformly random policy: about −1200

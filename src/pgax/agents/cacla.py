@@ -16,25 +16,26 @@ its defaults. Box action spaces only.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 from pgax.agents.actor_critic import ActorCriticConfig
 
 
 @dataclasses.dataclass(frozen=True)
 class CACLAConfig(ActorCriticConfig):
-    """CACLA with TD(0) errors (λ = 0) from short rollouts of many environments."""
+    """CACLA with TD(0) errors (λ = 0); δ is computed once per rollout and gates 4 epochs of
+    4 minibatch steps. With one step per batch (the online algorithm's count) it did not
+    learn Pendulum-v1 in 500k steps; with these it reached −169 / −135 (BENCHMARKS.md)."""
 
     surrogate: str = "cacla"
     clip_eps: float | None = None
     normalize_advantages: bool = False
     gae_lambda: float = 0.0
-    epochs: int = 1
-    minibatches: int = 1
-    num_envs: int = 16
-    rollout_length: int = 8
+    epochs: int = 4
+    minibatches: int = 4
+    num_envs: int = 32
+    rollout_length: int = 32
     learning_rate: float = 1e-3
     anneal_lr: bool = False
     entropy_coef: float = 0.0
     std: str = "fixed"
-    initial_log_std: float = math.log(0.5)
+    initial_log_std: float = 0.0  # σ = 1 (Pendulum's torque lies in [−2, 2])
