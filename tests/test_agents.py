@@ -443,3 +443,58 @@ def test_cacla_learns_pendulum_far_above_a_random_policy():
     run = train("cacla", "Pendulum-v1", 300_000, seeds=1, progress=False, evals=1, gamma=0.95,
                 normalize_observations=True, normalize_rewards=True)
     assert run.eval_return_mean > -700  # a uniformly random policy: about −1200
+
+
+def test_conjugate_gradient_matches_a_direct_solve_of_the_fisher_system():
+    from jax.flatten_util import ravel_pytree
+
+    from pgax.agents.trpo import _join, _split, conjugate_gradient
+    from pgax.nets.networks import kl_divergence
+
+    agent = _agent("trpo", hidden_sizes=(4,), num_envs=2, rollout_length=6)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    batch = _batch(jax.random.PRNGKey(7), agent, state)
+    obs, old = batch.observations.reshape(-1, 4), batch.policy_outputs.reshape(-1, 3)
+    actor, rest = _split(state.params)
+    flat, unravel = ravel_pytree(actor)
+
+    def mean_kl(f):
+        outputs = agent.policy_outputs(_join(unravel(f), rest), obs)[0]
+        return jnp.mean(kl_divergence(agent.action_spec, old, outputs))
+
+    fisher = jax.hessian(mean_kl)(flat) + 0.1 * jnp.eye(flat.size)
+    v = jax.random.normal(jax.random.PRNGKey(8), flat.shape)
+    fvp = jax.jvp(jax.grad(mean_kl), (flat,), (v,))[1] + 0.1 * v
+    np.testing.assert_allclose(fvp, fisher @ v, rtol=1e-4, atol=1e-6)
+    g = jax.random.normal(jax.random.PRNGKey(9), flat.shape)
+    direct = np.linalg.solve(np.asarray(fisher, np.float64), np.asarray(g, np.float64))
+    solved = conjugate_gradient(lambda p: fisher @ p, g, flat.size)
+    np.testing.assert_allclose(solved, direct, rtol=2e-3, atol=2e-3 * np.abs(direct).max())
+
+
+def test_trpo_step_keeps_the_kl_limit_and_improves_the_surrogate():
+    from pgax.nets.networks import kl_divergence, log_prob
+
+    agent = _agent("trpo", num_envs=4, rollout_length=16, max_kl=0.005)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    batch = _batch(jax.random.PRNGKey(10), agent, state, steps=16, envs_=4)
+    after, metrics = agent.update(state, batch, jax.random.PRNGKey(11))
+    assert float(metrics["trpo_accepted"]) == 1.0
+    obs = batch.observations.reshape(-1, 4)
+    old = batch.policy_outputs.reshape(-1, 3)
+    new = agent.policy_outputs(after.params, obs)[0]
+    kl = float(jnp.mean(kl_divergence(agent.action_spec, old, new)))
+    assert 0 < kl <= 0.005 * (1 + 1e-5)
+    advantages, _, _ = agent.advantages(state, batch)
+    adv = advantages.reshape(-1)
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    actions, old_log_probs = batch.actions.reshape(-1), batch.log_probs.reshape(-1)
+    ratio = jnp.exp(log_prob(agent.action_spec, new, actions) - old_log_probs)
+    assert float(jnp.mean(ratio * adv)) > 0.0  # the surrogate was 0 at π_old (normalised A)
+    assert float(metrics["trpo_improvement"]) == pytest.approx(float(jnp.mean(ratio * adv)),
+                                                              rel=1e-3, abs=1e-6)
+
+
+def test_trpo_solves_cartpole():
+    run = train("trpo", "CartPole-v1", 300_000, seeds=2, progress=False, evals=2)
+    assert run.eval_return_mean >= 475

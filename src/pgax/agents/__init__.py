@@ -22,6 +22,7 @@ from pgax.agents.actor_critic import (
 from pgax.agents.cacla import CACLAConfig
 from pgax.agents.ppo import PPOConfig, PPOKLConfig
 from pgax.agents.reinforce import ReinforceConfig
+from pgax.agents.trpo import TRPOConfig
 from pgax.errors import ConfigError
 
 CONFIGS: dict[str, type[ActorCriticConfig]] = {
@@ -30,6 +31,7 @@ CONFIGS: dict[str, type[ActorCriticConfig]] = {
     "ppo": PPOConfig,
     "ppo_kl": PPOKLConfig,
     "reinforce": ReinforceConfig,
+    "trpo": TRPOConfig,
 }
 
 
@@ -61,6 +63,7 @@ __all__ = [
     "PPOConfig",
     "PPOKLConfig",
     "ReinforceConfig",
+    "TRPOConfig",
     "complete_episode_mask",
     "explained_variance",
     "make_config",

@@ -133,7 +133,11 @@ class ActorCriticConfig(NetworkConfig):
         _unit("gae_lambda", self.gae_lambda)
         _choice("optimizer", self.optimizer, ("adam", "rmsprop"))
         _choice("returns", self.returns, ("gae", "monte_carlo"))
-        _choice("surrogate", self.surrogate, ("ratio", "log_prob", "cacla"))
+        _choice("surrogate", self.surrogate, ("ratio", "log_prob", "cacla", "trpo"))
+        if self.surrogate == "trpo" and (self.shared_torso or self.clip_eps is not None):
+            raise ConfigError(
+                "surrogate='trpo' takes a natural-gradient step on the actor alone and "
+                "regresses the critic apart; it needs shared_torso=False and clip_eps=None.")
         if self.surrogate == "cacla" and (self.clip_eps is not None
                                           or self.normalize_advantages):
             raise ConfigError(
@@ -336,7 +340,9 @@ class ActorCriticAgent:
             advantages = (advantages - mean) / (std + 1e-8)
         log_ratio = log_probs - old_log_probs
         ratio = jnp.exp(log_ratio)
-        if self.config.surrogate == "cacla":
+        if self.config.surrogate == "trpo":
+            policy_loss = jnp.zeros(())  # the actor moved by its trust-region step already
+        elif self.config.surrogate == "cacla":
             # advantages hold CACLA's gate: 0 where δ ≤ 0, else 1 (or ⌈δ/√var⌉ with Var).
             mean = jnp.split(outputs, 2, axis=-1)[0]
             squared = jnp.sum((jax.lax.stop_gradient(actions) - mean) ** 2, axis=-1)
@@ -423,6 +429,16 @@ class ActorCriticAgent:
             batch.observations, batch.actions, batch.log_probs, batch.values,
             advantages, targets, weights, batch.policy_outputs))
         minibatches = self.config.minibatches
+        extra = {}
+        if self.config.surrogate == "trpo":
+            from pgax.agents.trpo import policy_step
+
+            adv = flat[4]
+            if self.config.normalize_advantages:
+                adv = (adv - jnp.mean(adv)) / (jnp.std(adv) + 1e-8)
+            params, extra = policy_step(self, state.params, flat[0], flat[1], flat[2], flat[7],
+                                        adv)
+            state = state._replace(params=params)
 
         def epoch(state, order):
             shuffled = tuple(x[order].reshape((minibatches, -1, *x.shape[1:])) for x in flat)
@@ -434,7 +450,7 @@ class ActorCriticAgent:
         else:
             orders = jnp.broadcast_to(jnp.arange(size), (epochs, size))
         state, metrics = jax.lax.scan(epoch, state, orders)
-        metrics = jax.tree.map(jnp.mean, metrics)
+        metrics = dict(jax.tree.map(jnp.mean, metrics), **extra)
         if self.config.kl_target is not None:
             # d = KL(π_old‖π_new) over the whole batch, after all epochs (PPO §4).
             outputs, _ = self.policy_outputs(state.params, flat[0])

@@ -1,0 +1,121 @@
+"""TRPO: a natural-gradient step inside a KL trust region (Schulman et al. 2015, arXiv 1502.05477).
+
+    maximise  L(θ) = E_t[ π_θ(A_t|S_t)/π_old(A_t|S_t) · Â_t ]
+    subject to  KL̄(θ) = E_t[ KL(π_old(·|S_t) ‖ π_θ(·|S_t)) ] ≤ δ.
+
+With g = ∇L(θ_old) and F the Fisher matrix (the Hessian of KL̄ at θ_old), the step direction
+x ≈ F⁻¹g comes from `cg_iterations` of conjugate gradient on Fisher-vector products
+F v = ∇(∇KL̄ · v) (never forming F), damped by `cg_damping`; the full step is
+√(2δ / xᵀFx) · x, and a backtracking line search halves it until the KL limit holds and the
+surrogate improves (Appendix C). The critic is regressed separately, by `epochs` ×
+`minibatches` Adam steps on the value loss alone. Lecture 6: "careful updates", trust
+regions. Separate actor and critic torsos only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
+
+from pgax.agents.actor_critic import ActorCriticConfig
+from pgax.nets.networks import kl_divergence, log_prob
+
+ACTOR = ("actor_torso", "policy_head")
+
+
+@dataclasses.dataclass(frozen=True)
+class TRPOConfig(ActorCriticConfig):
+    """TRPO's defaults: δ = 0.01, 10 CG iterations, damping 0.1, 10 halvings of the step."""
+
+    surrogate: str = "trpo"
+    clip_eps: float | None = None
+    max_kl: float = 0.01
+    cg_iterations: int = 10
+    cg_damping: float = 0.1
+    line_search_steps: int = 10
+    num_envs: int = 8
+    rollout_length: int = 256
+    epochs: int = 5
+    minibatches: int = 4
+    learning_rate: float = 1e-3  # the critic's Adam step size
+    anneal_lr: bool = False
+    entropy_coef: float = 0.0
+
+
+def conjugate_gradient(matvec, b, iterations: int):
+    """x ≈ A⁻¹b for symmetric positive-definite A, given only v ↦ Av (Hestenes & Stiefel 1952).
+
+    Fixed iteration count (jittable); starts from x = 0, so after k steps x lies in the Krylov
+    space span{b, Ab, …, A^{k−1}b}, and for an n×n system it is exact after n steps.
+    """
+    def step(carry, _):
+        x, r, p, rr = carry
+        ap = matvec(p)
+        alpha = rr / jnp.maximum(jnp.dot(p, ap), 1e-12)
+        x = x + alpha * p
+        r = r - alpha * ap
+        rr_new = jnp.dot(r, r)
+        p = r + (rr_new / jnp.maximum(rr, 1e-20)) * p
+        return (x, r, p, rr_new), None
+
+    x0 = jnp.zeros_like(b)
+    (x, _, _, _), _ = jax.lax.scan(step, (x0, b, b, jnp.dot(b, b)), None, length=iterations)
+    return x
+
+
+def _split(params):
+    inner = params["params"]
+    actor = {k: inner[k] for k in ACTOR}
+    rest = {k: v for k, v in inner.items() if k not in ACTOR}
+    return actor, rest
+
+
+def _join(actor, rest):
+    return {"params": {**rest, **actor}}
+
+
+def policy_step(agent, params, observations, actions, old_log_probs, old_outputs, advantages):
+    """TRPO's accepted actor step on one batch; returns (new params, metrics)."""
+    config, spec = agent.config, agent.action_spec
+    actor, rest = _split(params)
+    flat_actor, unravel = ravel_pytree(actor)
+
+    def outputs_of(flat):
+        return agent.policy_outputs(_join(unravel(flat), rest), observations)[0]
+
+    def surrogate(flat):
+        ratio = jnp.exp(log_prob(spec, outputs_of(flat), actions) - old_log_probs)
+        return jnp.mean(ratio * advantages)
+
+    def mean_kl(flat):
+        return jnp.mean(kl_divergence(spec, old_outputs, outputs_of(flat)))
+
+    gradient = jax.grad(surrogate)(flat_actor)
+    kl_gradient = jax.grad(mean_kl)
+
+    def fisher_vector(v):
+        return jax.jvp(kl_gradient, (flat_actor,), (v,))[1] + config.cg_damping * v
+
+    direction = conjugate_gradient(fisher_vector, gradient, config.cg_iterations)
+    curvature = jnp.dot(direction, fisher_vector(direction))
+    full_step = jnp.sqrt(2.0 * config.max_kl / jnp.maximum(curvature, 1e-12)) * direction
+    old_surrogate = surrogate(flat_actor)
+
+    fractions = 0.5 ** jnp.arange(config.line_search_steps, dtype=jnp.float32)
+    candidates = flat_actor[None, :] + fractions[:, None] * full_step[None, :]
+    improvements = jax.vmap(surrogate)(candidates) - old_surrogate
+    kls = jax.vmap(mean_kl)(candidates)
+    acceptable = (kls <= config.max_kl) & (improvements > 0)
+    first = jnp.argmax(acceptable)
+    accepted = jnp.any(acceptable)
+    new_flat = jnp.where(accepted, candidates[first], flat_actor)
+    metrics = {
+        "trpo_accepted": accepted.astype(jnp.float32),
+        "trpo_step_fraction": jnp.where(accepted, fractions[first], 0.0),
+        "trpo_kl": jnp.where(accepted, kls[first], 0.0),
+        "trpo_improvement": jnp.where(accepted, improvements[first], 0.0),
+    }
+    return _join(unravel(new_flat), rest), metrics
