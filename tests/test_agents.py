@@ -498,3 +498,19 @@ def test_trpo_step_keeps_the_kl_limit_and_improves_the_surrogate():
 def test_trpo_solves_cartpole():
     run = train("trpo", "CartPole-v1", 300_000, seeds=2, progress=False, evals=2)
     assert run.eval_return_mean >= 475
+
+
+def test_kl_pg_improves_on_its_reference_while_staying_close_to_it():
+    reference = train("ppo", "CartPole-v1", 4096, seeds=1, num_envs=4, progress=False,
+                      evals=1, eval_episodes=32)
+    kwargs = dict(seeds=2, progress=False, evals=2, eval_episodes=32,
+                  reference_params=reference.params(0))
+    careful = train("kl_pg", "CartPole-v1", 100_000, kl_coef=1.0, **kwargs)
+    free = train("kl_pg", "CartPole-v1", 100_000, kl_coef=1e-9, **kwargs)
+    careful_kl = float(np.nanmax(careful.metrics["kl"]))
+    assert careful.eval_return_mean > 1.5 * reference.eval_return_mean
+    assert careful_kl < 0.03  # measured: 0.0135 and 0.0166 for the two seeds
+    assert float(np.nanmax(free.metrics["kl"])) > 2 * careful_kl
+    with pytest.raises(ConfigError, match="kl_reference"):
+        train("ppo", "CartPole-v1", 4096, num_envs=4, progress=False,
+              reference_params=reference.params(0))

@@ -78,6 +78,10 @@ class Run:
         done = self.eval_steps[-1] if len(self.eval_steps) else 0
         return float(done * self.runs / self.train_s) if self.train_s > 0 else float("nan")
 
+    def params(self, run: int = 0):
+        """The network parameters of one run at the end (e.g. a reference for kl_pg)."""
+        return jax.tree.map(lambda x: x[run], self.final_state.agent.params)
+
     @property
     def eval_return_per_seed(self) -> list[float]:
         return [float(x) for x in self.eval_returns[-1].mean(axis=-1)]
@@ -188,7 +192,7 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
           evals: int = 10, eval_episodes: int = 16, progress: bool = True,
           stop_at_return: float | None = None, config: ActorCriticConfig | None = None,
           on_eval: Callable[[int, np.ndarray], object] | None = None, greedy_eval: bool = True,
-          **overrides) -> Run:
+          initial_params=None, reference_params=None, **overrides) -> Run:
     """Train `algo` ("ppo", "a2c", "reinforce") on `env` for `steps` environment steps per run.
 
     `seeds` independent runs (keys split from `seed`) are vmapped; `sweep={"learning_rate":
@@ -200,6 +204,9 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     the lecture argues for: its greedy policy never reaches the goal); with `stop_at_return`,
     training stops at the first evaluation whose mean over runs reaches it. `on_eval(steps,
     returns[runs, episodes])` is called on the host after each evaluation (logging, plots).
+    `reference_params` (one run's network parameters, e.g. `run.params(0)` of an earlier
+    run) is the fixed policy of `kl_reference="fixed"`; training starts from it, or from
+    `initial_params` when given.
     """
     started = time.perf_counter()
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
@@ -246,6 +253,23 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
         state = jax.jit(init, out_shardings=sharding)(keys, hyper)
         step_chunk = jax.jit(jax.vmap(train_chunk), donate_argnums=0,
                              in_shardings=(sharding, sharding), out_shardings=sharding)
+    start = initial_params if initial_params is not None else reference_params
+    if start is not None or reference_params is not None:
+        def every_run(params):
+            stacked = jax.tree.map(lambda x: jnp.broadcast_to(x, (runs, *jnp.shape(x))), params)
+            return stacked if sharding is None else jax.device_put(stacked, sharding)
+
+        agent_state = state.agent
+        if start is not None:
+            agent_state = agent_state._replace(params=every_run(start))
+        if reference_params is not None:
+            if config.kl_reference != "fixed":
+                raise ConfigError(
+                    "reference_params was given but kl_reference is "
+                    f"{config.kl_reference!r}; set kl_reference='fixed' (as kl_pg does) to "
+                    "penalise the KL to that policy.")
+            agent_state = agent_state._replace(reference_params=every_run(reference_params))
+        state = state._replace(agent=agent_state)
     step_chunk = step_chunk.lower(state, eval_keys).compile()
     compile_s = time.perf_counter() - compile_started
 

@@ -57,9 +57,11 @@ class Train:
     Writes results.json, metrics.csv and learning_curve.png to --out and prints a table.
     Hyper-parameters left unset take the algorithm's defaults (see docs/agents.md)."""
 
-    algo: tyro.conf.Positional[Literal["ppo", "ppo_kl", "trpo", "a2c", "reinforce", "cacla"]]
+    algo: tyro.conf.Positional[Literal["ppo", "ppo_kl", "trpo", "kl_pg", "a2c", "reinforce",
+                                       "cacla"]]
     """the algorithm: ppo (clipped surrogate), ppo_kl (PPO's adaptive KL penalty), trpo
-    (natural gradient in a KL trust region), a2c (n-step
+    (natural gradient in a KL trust region), kl_pg (policy gradient with a KL penalty; from the
+    CLI toward the initial policy, from pgax.train toward any reference_params), a2c (n-step
     advantage actor-critic), reinforce (Monte-Carlo returns with a learned baseline), cacla
     (continuous actor-critic learning automaton; Box actions)"""
     env: str = "CartPole-v1"

@@ -20,6 +20,7 @@ from pgax.agents.actor_critic import (
     explained_variance,
 )
 from pgax.agents.cacla import CACLAConfig
+from pgax.agents.kl_pg import KLPGConfig
 from pgax.agents.ppo import PPOConfig, PPOKLConfig
 from pgax.agents.reinforce import ReinforceConfig
 from pgax.agents.trpo import TRPOConfig
@@ -28,6 +29,7 @@ from pgax.errors import ConfigError
 CONFIGS: dict[str, type[ActorCriticConfig]] = {
     "a2c": A2CConfig,
     "cacla": CACLAConfig,
+    "kl_pg": KLPGConfig,
     "ppo": PPOConfig,
     "ppo_kl": PPOKLConfig,
     "reinforce": ReinforceConfig,
@@ -60,6 +62,7 @@ __all__ = [
     "Batch",
     "CACLAConfig",
     "Hyper",
+    "KLPGConfig",
     "PPOConfig",
     "PPOKLConfig",
     "ReinforceConfig",

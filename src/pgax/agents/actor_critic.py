@@ -121,6 +121,7 @@ class ActorCriticConfig(NetworkConfig):
     normalize_rewards: bool = False
     kl_coef: float = 0.0
     kl_target: float | None = None
+    kl_reference: Literal["old", "fixed"] = "old"
     cacla_variance: bool = False
     cacla_variance_rate: float = 0.001
 
@@ -151,6 +152,7 @@ class ActorCriticConfig(NetworkConfig):
         _non_negative("value_coef", self.value_coef)
         _non_negative("kl_coef", self.kl_coef)
         _positive("kl_target", self.kl_target, allow_none=True)
+        _choice("kl_reference", self.kl_reference, ("old", "fixed"))
         if self.kl_target is not None and self.kl_coef <= 0:
             raise ConfigError(
                 f"kl_target is {self.kl_target!r} with kl_coef {self.kl_coef!r}; the adaptive "
@@ -199,6 +201,7 @@ class AgentState(NamedTuple):
     hyper: Hyper
     kl_coef: jax.Array  # β of the KL penalty; changes when the adaptive rule is on
     td_variance: jax.Array  # CACLA+Var's running variance of the TD error
+    reference_params: object  # the fixed reference policy of kl_reference="fixed", else ()
 
 
 class Batch(NamedTuple):
@@ -285,6 +288,7 @@ class ActorCriticAgent:
                         total_updates=jnp.asarray(total, jnp.float32)),
             kl_coef=jnp.asarray(self.config.kl_coef, jnp.float32),
             td_variance=jnp.ones((), jnp.float32),
+            reference_params=params if self.config.kl_reference == "fixed" else (),
         )
 
     def policy_outputs(self, params, observations):
@@ -327,9 +331,17 @@ class ActorCriticAgent:
             mask = jnp.ones_like(advantages)
         return advantages, targets, mask
 
-    def loss(self, params, hyper: Hyper, minibatch, kl_coef=0.0):
+    def reference_outputs(self, state_or_params, observations, old_outputs):
+        """The head output the KL penalty compares with: π_old's, or the fixed reference's."""
+        if self.config.kl_reference == "fixed":
+            return jax.lax.stop_gradient(
+                self.policy_outputs(state_or_params, observations)[0])
+        return old_outputs
+
+    def loss(self, params, hyper: Hyper, minibatch, kl_coef=0.0, reference_params=()):
         (observations, actions, old_log_probs, old_values, advantages, targets, weights,
          old_outputs) = minibatch
+        old_outputs = self.reference_outputs(reference_params, observations, old_outputs)
         outputs, values = self.policy_outputs(params, observations)
         log_probs = log_prob(self.action_spec, outputs, actions)
         # weights sum to the minibatch size, so every weighted mean is a mean over used samples.
@@ -403,7 +415,7 @@ class ActorCriticAgent:
 
     def gradient_step(self, state: AgentState, minibatch):
         grads, metrics = jax.grad(self.loss, has_aux=True)(state.params, state.hyper, minibatch,
-                                                           state.kl_coef)
+                                                           state.kl_coef, state.reference_params)
         # The optimiser works on one flat vector: a handful of XLA ops instead of a handful per
         # parameter array, which on a CPU is most of the cost of a small network's step.
         flat_grads, _ = ravel_pytree(grads)
@@ -454,7 +466,8 @@ class ActorCriticAgent:
         if self.config.kl_target is not None:
             # d = KL(π_old‖π_new) over the whole batch, after all epochs (PPO §4).
             outputs, _ = self.policy_outputs(state.params, flat[0])
-            d = jnp.mean(kl_divergence(self.action_spec, flat[7], outputs))
+            reference = self.reference_outputs(state.reference_params, flat[0], flat[7])
+            d = jnp.mean(kl_divergence(self.action_spec, reference, outputs))
             state = state._replace(kl_coef=adaptive_kl_coefficient(
                 state.kl_coef, d, self.config.kl_target))
             metrics["kl_after_update"] = d
