@@ -28,6 +28,7 @@ import os  # noqa: E402
 from importlib.metadata import version  # noqa: E402
 
 import jax  # noqa: E402
+from _report import finish  # noqa: E402  (benchmarks/anchors, stdlib only)
 
 import pgax  # noqa: E402
 
@@ -137,10 +138,7 @@ def main():
     t0 = args.t0 if args.t0 is not None else T_START
     if args.mode in ("hardware", "profile"):
         result = hardware(args) if args.mode == "hardware" else profile(args)
-        print(json.dumps(result, indent=2))
-        if args.json:
-            with open(args.json, "w") as f:
-                f.write(json.dumps(result, indent=2) + "\n")
+        finish(result, args.json)
         return
     per_iteration = 16 * 128
     entered = time.time()  # pgax.train's own clock (solved_at_s) starts here
@@ -181,12 +179,7 @@ def main():
     result["config"] = dict(CONFIG, learning_rate=args.lr,
                             iterations_per_eval=int(run.eval_steps[0]) // per_iteration,
                             threshold=args.threshold, eval_policy="greedy (argmax logits)")
-    result["loadavg_end"] = os.getloadavg()[0]
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.json:
-        with open(args.json, "w") as f:
-            f.write(text + "\n")
+    finish(result, args.json)
 
 
 if __name__ == "__main__":

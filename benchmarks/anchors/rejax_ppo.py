@@ -28,7 +28,6 @@ import time
 T_START = time.time()
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import os  # noqa: E402
 from importlib.metadata import version  # noqa: E402
 
@@ -36,6 +35,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import rejax  # noqa: E402
+from _report import finish  # noqa: E402  (benchmarks/anchors, stdlib only)
 from rejax.evaluate import evaluate  # noqa: E402
 
 
@@ -190,12 +190,7 @@ def main():
         "rejax_fixed": "elementwise grad clip (optax.clip), value-loss clipping with clip_eps, "
         "separate Adam (eps 1e-8) for actor and critic, truncation treated as termination",
     }
-    result["loadavg_end"] = os.getloadavg()[0]
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.json:
-        with open(args.json, "w") as f:
-            f.write(text + "\n")
+    finish(result, args.json)
 
 
 if __name__ == "__main__":

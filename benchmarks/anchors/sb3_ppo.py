@@ -29,11 +29,11 @@ import time
 T_START = time.time()
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import os  # noqa: E402
 from importlib.metadata import version  # noqa: E402
 
 import torch  # noqa: E402
+from _report import finish  # noqa: E402  (benchmarks/anchors, stdlib only)
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.callbacks import (  # noqa: E402
     BaseCallback,
@@ -199,12 +199,7 @@ def main():
         eval_every=args.eval_every,
         eval_policy="deterministic",
     )
-    result["loadavg_end"] = os.getloadavg()[0]
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.json:
-        with open(args.json, "w") as f:
-            f.write(text + "\n")
+    finish(result, args.json)
 
 
 if __name__ == "__main__":
