@@ -41,6 +41,13 @@ import jax.numpy as jnp
 import optax
 from jax.flatten_util import ravel_pytree
 
+from pgax._checks import (
+    check_choice,
+    check_count,
+    check_discount,
+    check_non_negative,
+    check_step_size,
+)
 from pgax.core.losses import (
     adaptive_kl_coefficient,
     entropy_loss,
@@ -61,37 +68,6 @@ from pgax.nets.networks import (
 )
 
 SWEEPABLE = ("learning_rate", "gamma", "gae_lambda", "entropy_coef", "value_coef")
-
-
-def _positive_int(name, value):
-    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-        raise ConfigError(f"{name} is {value!r}; it must be an integer >= 1.")
-
-
-def _positive(name, value, allow_none=False):
-    if value is None and allow_none:
-        return
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
-            value) or value <= 0:
-        allowed = "a finite number > 0" + (" or None" if allow_none else "")
-        raise ConfigError(f"{name} is {value!r}; it must be {allowed}.")
-
-
-def _unit(name, value):
-    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
-        raise ConfigError(f"{name} is {value!r}; it must be a number in [0, 1].")
-
-
-def _non_negative(name, value):
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
-            value) or value < 0:
-        raise ConfigError(f"{name} is {value!r}; it must be a finite number >= 0.")
-
-
-def _choice(name, value, allowed):
-    if value not in allowed:
-        raise ConfigError(
-            f"{name} is {value!r}; it must be one of {', '.join(repr(a) for a in allowed)}.")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,13 +104,13 @@ class ActorCriticConfig(NetworkConfig):
     def __post_init__(self):
         super().__post_init__()
         for name in ("num_envs", "rollout_length", "epochs", "minibatches"):
-            _positive_int(name, getattr(self, name))
-        _positive("learning_rate", self.learning_rate)
-        _unit("gamma", self.gamma)
-        _unit("gae_lambda", self.gae_lambda)
-        _choice("optimizer", self.optimizer, ("adam", "rmsprop"))
-        _choice("returns", self.returns, ("gae", "monte_carlo"))
-        _choice("surrogate", self.surrogate, ("ratio", "log_prob", "cacla", "trpo"))
+            check_count(name, getattr(self, name))
+        check_step_size("learning_rate", self.learning_rate)
+        check_discount("gamma", self.gamma)
+        check_discount("gae_lambda", self.gae_lambda)
+        check_choice("optimizer", self.optimizer, ("adam", "rmsprop"))
+        check_choice("returns", self.returns, ("gae", "monte_carlo"))
+        check_choice("surrogate", self.surrogate, ("ratio", "log_prob", "cacla", "trpo"))
         if self.surrogate == "trpo" and (self.shared_torso or self.clip_eps is not None):
             raise ConfigError(
                 "surrogate='trpo' takes a natural-gradient step on the actor alone and "
@@ -144,15 +120,15 @@ class ActorCriticConfig(NetworkConfig):
             raise ConfigError(
                 "surrogate='cacla' moves the mean towards actions whose TD error is positive; "
                 "it needs clip_eps=None and normalize_advantages=False.")
-        _positive("cacla_variance_rate", self.cacla_variance_rate)
-        _positive("clip_eps", self.clip_eps, allow_none=True)
-        _positive("value_clip_eps", self.value_clip_eps, allow_none=True)
-        _positive("max_grad_norm", self.max_grad_norm, allow_none=True)
-        _non_negative("entropy_coef", self.entropy_coef)
-        _non_negative("value_coef", self.value_coef)
-        _non_negative("kl_coef", self.kl_coef)
-        _positive("kl_target", self.kl_target, allow_none=True)
-        _choice("kl_reference", self.kl_reference, ("old", "fixed"))
+        check_step_size("cacla_variance_rate", self.cacla_variance_rate)
+        check_step_size("clip_eps", self.clip_eps, allow_none=True)
+        check_step_size("value_clip_eps", self.value_clip_eps, allow_none=True)
+        check_step_size("max_grad_norm", self.max_grad_norm, allow_none=True)
+        check_non_negative("entropy_coef", self.entropy_coef)
+        check_non_negative("value_coef", self.value_coef)
+        check_non_negative("kl_coef", self.kl_coef)
+        check_step_size("kl_target", self.kl_target, allow_none=True)
+        check_choice("kl_reference", self.kl_reference, ("old", "fixed"))
         if self.kl_target is not None and self.kl_coef <= 0:
             raise ConfigError(
                 f"kl_target is {self.kl_target!r} with kl_coef {self.kl_coef!r}; the adaptive "

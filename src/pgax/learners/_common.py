@@ -2,31 +2,15 @@
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from pgax._checks import check_count, check_discount, check_step_size  # noqa: F401
 from pgax._lazy import lazy_module
-from pgax.errors import ConfigError
 
 distrax = lazy_module("distrax")
-
-
-def check_step_size(name: str, value) -> None:
-    if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-        raise ConfigError(f"{name} is {value!r}; it must be a finite number > 0.")
-
-
-def check_discount(name: str, value) -> None:
-    if not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
-        raise ConfigError(f"{name} is {value!r}; it must be a number in [0, 1].")
-
-
-def check_count(name: str, value) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-        raise ConfigError(f"{name} is {value!r}; it must be an integer >= 1.")
 
 
 def ascend(params, direction, step_size):
