@@ -12,7 +12,7 @@ from gymnax.environments import environment, spaces
 
 import pgax
 from pgax import agents, envs
-from pgax.agents import ActorCriticAgent, Batch, complete_episode_mask
+from pgax.agents import ActorCriticAgent, Batch, Minibatch, complete_episode_mask
 from pgax.api import make_runner, train
 from pgax.errors import ConfigError
 from pgax.nets.networks import ActionSpec
@@ -142,9 +142,9 @@ def test_gradient_on_a_tiny_batch_is_the_formula(algo):
     advantages, targets_agent, weights_agent = agent.advantages(state, batch)
     np.testing.assert_allclose(advantages, adv, rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(np.asarray(weights_agent), mask)
-    minibatch = tuple(x.reshape((-1, *x.shape[2:])) for x in (
+    minibatch = Minibatch(*(x.reshape((-1, *x.shape[2:])) for x in (
         batch.observations, batch.actions, batch.log_probs, batch.values, advantages,
-        targets_agent, weights_agent, batch.policy_outputs))
+        targets_agent, weights_agent, batch.policy_outputs)))
     got = jax.grad(lambda p: agent.loss(p, state.hyper, minibatch)[0])(state.params)
     want = jax.grad(formula)(state.params)
     for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
@@ -235,7 +235,10 @@ def test_observation_normalisation_statistics_live_in_the_agent_state():
     ({"minibatches": 3}, "minibatches"),
     ({"clip_eps": -0.1}, "clip_eps"),
     ({"hidden_sizes": (64, 0)}, "hidden_sizes"),
-    ({"optimizer": "sgd"}, "optimizer"),
+    ({"optimizer": "lion"}, "optimizer"),
+    ({"core": "transformer"}, "core"),
+    ({"core": "gru", "minibatches": 3, "num_envs": 4, "rollout_length": 6}, "minibatches"),
+    ({"action_bounds": "sigmoid"}, "action_bounds"),
     ({"not_a_field": 1}, "not_a_field"),
 ])
 def test_invalid_hyper_parameters_raise_config_error_naming_the_field(overrides, field):

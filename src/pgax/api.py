@@ -169,6 +169,12 @@ def make_runner(algo: str, env_id, config: ActorCriticConfig | None = None, **ov
         name = getattr(env, "name", type(env).__name__)
     spec = envs.action_spec(env, env_params)
     shape = envs.observation_shape(env, env_params)
+    if config.action_bounds == "tanh" and not spec.discrete:
+        if not all(math.isfinite(b) for b in spec.low + spec.high):
+            raise ConfigError(
+                f"action_bounds='tanh' maps actions into a bounded box; {name}'s action space "
+                f"has bounds {spec.low}..{spec.high}; use action_bounds='clip'.")
+        spec = dataclasses.replace(spec, bounds="tanh")
     if config.torso != "mlp" and len(shape) != 3:
         raise ConfigError(
             f"torso is {config.torso!r}, which needs image observations [H, W, C]; {name} "

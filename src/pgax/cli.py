@@ -111,13 +111,22 @@ class Train:
     """network torso (CNNs need image observations)"""
     shared_torso: bool | None = None
     """one torso under both the policy and the value head (default: separate torsos)"""
+    std: Literal["fixed", "state_independent", "state_dependent"] | None = None
+    """Gaussian σ: fixed, one learned σ per action dimension, or a learned function σ(s)"""
+    action_bounds: Literal["clip", "tanh"] | None = None
+    """continuous actions: clip the Gaussian sample to the box, or squash it by tanh"""
+    core: Literal["none", "gru", "lstm"] | None = None
+    """recurrent agent state after the torso (ppo, ppo_kl, a2c, reinforce, kl_pg)"""
+    core_size: int | None = None
+    """units of the GRU/LSTM core"""
     progress: bool = True
     """show a progress bar"""
 
     def overrides(self) -> dict:
         names = ("num_envs", "rollout_length", "epochs", "minibatches", "learning_rate", "gamma",
                  "gae_lambda", "clip_eps", "entropy_coef", "value_coef", "hidden_sizes",
-                 "normalize_observations", "normalize_rewards", "torso", "shared_torso")
+                 "normalize_observations", "normalize_rewards", "torso", "shared_torso", "std",
+                 "action_bounds", "core", "core_size")
         return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
 
 

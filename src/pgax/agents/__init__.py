@@ -16,6 +16,7 @@ from pgax.agents.actor_critic import (
     AgentState,
     Batch,
     Hyper,
+    Minibatch,
     complete_episode_mask,
     explained_variance,
 )
@@ -60,6 +61,7 @@ __all__ = [
     "ActorCriticConfig",
     "AgentState",
     "Batch",
+    "Minibatch",
     "CACLAConfig",
     "Hyper",
     "KLPGConfig",

@@ -63,6 +63,7 @@ from pgax.nets.networks import (
     ActorCriticNetwork,
     NetworkConfig,
     entropy,
+    initial_carry,
     kl_divergence,
     log_prob,
 )
@@ -82,7 +83,7 @@ class ActorCriticConfig(NetworkConfig):
     minibatches: int = 4
     learning_rate: float = 2.5e-4
     anneal_lr: bool = True
-    optimizer: Literal["adam", "rmsprop"] = "adam"
+    optimizer: Literal["adam", "rmsprop", "sgd"] = "adam"
     gamma: float = 0.99
     gae_lambda: float = 0.95
     returns: Literal["gae", "monte_carlo"] = "gae"
@@ -108,7 +109,7 @@ class ActorCriticConfig(NetworkConfig):
         check_step_size("learning_rate", self.learning_rate)
         check_discount("gamma", self.gamma)
         check_discount("gae_lambda", self.gae_lambda)
-        check_choice("optimizer", self.optimizer, ("adam", "rmsprop"))
+        check_choice("optimizer", self.optimizer, ("adam", "rmsprop", "sgd"))
         check_choice("returns", self.returns, ("gae", "monte_carlo"))
         check_choice("surrogate", self.surrogate, ("ratio", "log_prob", "cacla", "trpo"))
         if self.surrogate == "trpo" and (self.shared_torso or self.clip_eps is not None):
@@ -137,6 +138,15 @@ class ActorCriticConfig(NetworkConfig):
             raise ConfigError(
                 f"clip_eps is {self.clip_eps!r} with surrogate='log_prob'; clipping acts on the "
                 "probability ratio, so it needs surrogate='ratio' (or set clip_eps=None).")
+        if self.recurrent and self.surrogate in ("trpo", "cacla"):
+            raise ConfigError(
+                f"core is {self.core!r}; recurrent cores are for the policy-gradient surrogates "
+                "(ppo, ppo_kl, a2c, reinforce, kl_pg), not surrogate="
+                f"{self.surrogate!r}; use core='none'.")
+        if self.recurrent and self.num_envs % self.minibatches:
+            raise ConfigError(
+                f"minibatches is {self.minibatches} with a recurrent core; a minibatch is a set "
+                f"of whole environment sequences, so it must divide num_envs = {self.num_envs}.")
         batch = self.num_envs * self.rollout_length
         if batch % self.minibatches:
             raise ConfigError(
@@ -146,7 +156,8 @@ class ActorCriticConfig(NetworkConfig):
     @property
     def network(self) -> NetworkConfig:
         return NetworkConfig(self.torso, self.hidden_sizes, self.activation, self.shared_torso,
-                             self.std, self.initial_log_std)
+                             self.std, self.initial_log_std, self.action_bounds, self.core,
+                             self.core_size)
 
     @property
     def steps_per_iteration(self) -> int:
@@ -180,6 +191,27 @@ class AgentState(NamedTuple):
     reference_params: object  # the fixed reference policy of kl_reference="fixed", else ()
 
 
+class Minibatch(NamedTuple):
+    """What one gradient step reads: flat [N, ...] samples, or for a recurrent agent whole
+    sequences [T, b, ...] with their starts and the carries they began from [b, ...]."""
+
+    observations: jax.Array
+    actions: jax.Array
+    log_probs: jax.Array  # ln π_old(A|S)
+    values: jax.Array  # v_old(S)
+    advantages: jax.Array
+    targets: jax.Array
+    weights: jax.Array
+    policy_outputs: jax.Array  # π_old's head output
+    starts: jax.Array | None = None
+    initial_carry: object = ()
+
+
+def _flat(x, sequences: bool):
+    """[T, b, ...] → [T·b, ...] for sequence minibatches; flat ones pass through."""
+    return x.reshape((-1, *x.shape[2:])) if sequences else x
+
+
 class Batch(NamedTuple):
     """A rollout, time-major [T, B, ...]; observations already normalised as the agent saw them."""
 
@@ -192,6 +224,11 @@ class Batch(NamedTuple):
     truncated: jax.Array
     next_observations: jax.Array  # the true S_{t+1}, before any automatic reset
     policy_outputs: jax.Array  # π_old's head output at S_t (for the exact KL to π_old)
+    # Recurrent agents only: S_t begins an episode (the carry was reset before reading it),
+    # v(S_{t+1}) from the carry after S_t, and the carry at the rollout's start, [B, ...].
+    starts: jax.Array | None = None
+    next_values: jax.Array | None = None
+    initial_carry: object = ()
 
 
 def complete_episode_mask(terminated, truncated):
@@ -244,14 +281,30 @@ class ActorCriticAgent:
         # eps=1e-5 as in the PPO and A2C reference implementations (Huang et al. 2022, detail 3).
         if self.config.optimizer == "adam":
             return optax.scale_by_adam(eps=1e-5)
+        if self.config.optimizer == "sgd":
+            return optax.identity()  # θ ← θ − α ∇L: the plain steps of the original CACLA
         return optax.scale_by_rms(decay=0.99, eps=1e-5)
 
     def updates_per_iteration(self) -> int:
         return self.config.epochs * self.config.minibatches
 
+    @property
+    def recurrent(self) -> bool:
+        return self.config.recurrent
+
+    def initial_carry(self, batch: int):
+        """The agent state s_0 of `batch` fresh episodes: () for a feed-forward agent."""
+        if not self.recurrent:
+            return ()
+        return initial_carry(self.config.network, batch)
+
     def init(self, key, total_iterations: int, hyper: dict | None = None) -> AgentState:
         observation = jnp.zeros((1, *self.observation_shape), jnp.float32)
-        params = self.network.init(key, observation)
+        if self.recurrent:
+            params = self.network.init(key, self.initial_carry(1), observation,
+                                       jnp.ones(1, bool), method=ActorCriticNetwork.step)
+        else:
+            params = self.network.init(key, observation)
         values = dict(self.config.hyper, **(hyper or {}))
         total = total_iterations * self.updates_per_iteration()
         return AgentState(
@@ -270,9 +323,41 @@ class ActorCriticAgent:
     def policy_outputs(self, params, observations):
         return self.network.apply(params, observations)
 
+    def step_outputs(self, params, carry, observations, starts):
+        """(carry', (policy head output, v)) of one time step; feed-forward agents carry ()."""
+        if not self.recurrent:
+            return carry, self.policy_outputs(params, observations)
+        return self.network.apply(params, carry, observations, starts,
+                                  method=ActorCriticNetwork.step)
+
+    def sequence_outputs(self, params, initial_carry, observations, starts):
+        """Head outputs and values [T, B, ...] of whole sequences [T, B, *obs], one lax.scan
+        over time batched over B, with the carry reset wherever starts[t, b]."""
+        def step(carry, xs):
+            return self.step_outputs(params, carry, *xs)
+
+        _, (outputs, values) = jax.lax.scan(step, initial_carry, (observations, starts))
+        return outputs, values
+
+    def next_values(self, params, carry, next_observations):
+        """v(S_{t+1}) from the carry after S_t (recurrent); None: computed in the update."""
+        if not self.recurrent:
+            return None
+        return self.network.apply(params, carry, next_observations,
+                                  method=ActorCriticNetwork.step_value)
+
+    def act_step(self, state: AgentState, carry, observations, starts, noise):
+        """(carry', (A, ln π(A|S), v(S), head output)) for one step of a batch of episodes."""
+        carry, (outputs, values) = self.step_outputs(state.params, carry, observations, starts)
+        return carry, self.sample_actions(outputs, values, noise)
+
     def act(self, state: AgentState, observations, noise):
-        """Sample A ~ π(·|S) from pre-drawn noise (Gumbel for softmax, N(0, 1) for Gaussian)."""
-        outputs, values = self.policy_outputs(state.params, observations)
+        """Sample A ~ π(·|S) from pre-drawn noise (Gumbel for softmax, N(0, 1) for Gaussian);
+        feed-forward agents only (recurrent ones use `act_step`)."""
+        return self.sample_actions(*self.policy_outputs(state.params, observations), noise)
+
+    def sample_actions(self, outputs, values, noise):
+        """(A, ln π(A|S), v, head output) with A drawn from the head output by `noise`."""
         if self.action_spec.discrete:
             # Gumbel-max: argmax_a(h(s, a) + g_a) is an exact draw from softmax(h) (Gumbel 1954).
             actions = jnp.argmax(outputs + noise, axis=-1)
@@ -291,10 +376,13 @@ class ActorCriticAgent:
 
     def advantages(self, state: AgentState, batch: Batch):
         """(A_t, G_t, weights): advantages, value targets and per-step sample weights."""
-        network = self.network
-        flat = batch.next_observations.reshape((-1, *self.observation_shape))
-        next_values = network.apply(state.params, flat, method=network.value)
-        next_values = jax.lax.stop_gradient(next_values.reshape(batch.rewards.shape))
+        if batch.next_values is not None:
+            next_values = jax.lax.stop_gradient(batch.next_values)
+        else:
+            network = self.network
+            flat = batch.next_observations.reshape((-1, *self.observation_shape))
+            next_values = network.apply(state.params, flat, method=network.value)
+            next_values = jax.lax.stop_gradient(next_values.reshape(batch.rewards.shape))
         hyper = state.hyper
         discounts = hyper.gamma * (1.0 - batch.terminated.astype(jnp.float32))
         lam = 1.0 if self.config.returns == "monte_carlo" else hyper.gae_lambda
@@ -307,18 +395,41 @@ class ActorCriticAgent:
             mask = jnp.ones_like(advantages)
         return advantages, targets, mask
 
-    def reference_outputs(self, state_or_params, observations, old_outputs):
+    def minibatch_outputs(self, params, minibatch):
+        """Head outputs and values of a minibatch's observations under `params`, flat [N, ...].
+
+        Feed-forward: one batched call. Recurrent: the minibatch holds whole sequences
+        [T, b, ...] with their starts and initial carry, replayed by `sequence_outputs`."""
+        if not self.recurrent:
+            return self.policy_outputs(params, minibatch.observations)
+        outputs, values = self.sequence_outputs(params, minibatch.initial_carry,
+                                                minibatch.observations, minibatch.starts)
+        return outputs.reshape((-1, *outputs.shape[2:])), values.reshape(-1)
+
+    def reference_outputs(self, reference_params, minibatch):
         """The head output the KL penalty compares with: π_old's, or the fixed reference's."""
         if self.config.kl_reference == "fixed":
             return jax.lax.stop_gradient(
-                self.policy_outputs(state_or_params, observations)[0])
-        return old_outputs
+                self.minibatch_outputs(reference_params, minibatch)[0])
+        return _flat(minibatch.policy_outputs, self.recurrent)
 
-    def loss(self, params, hyper: Hyper, minibatch, kl_coef=0.0, reference_params=()):
-        (observations, actions, old_log_probs, old_values, advantages, targets, weights,
-         old_outputs) = minibatch
-        old_outputs = self.reference_outputs(reference_params, observations, old_outputs)
-        outputs, values = self.policy_outputs(params, observations)
+    def loss(self, params, hyper: Hyper, minibatch: Minibatch, kl_coef=0.0,
+             reference_params=()):
+        """L = L_π + c_v L_v − c_H H[π] (+ β KL) on one minibatch; returns (L, metrics)."""
+        outputs, values = self.minibatch_outputs(params, minibatch)
+        reference = self.reference_outputs(reference_params, minibatch)
+        return self.loss_terms(outputs, values, hyper, minibatch, kl_coef, reference)
+
+    def loss_terms(self, outputs, values, hyper: Hyper, minibatch: Minibatch, kl_coef,
+                   reference_outputs):
+        """The loss from the current head outputs and values [N, ...] of the minibatch's
+        samples, however they were computed (one call, or replayed sequences)."""
+        recurrent = self.recurrent
+        actions, old_log_probs, old_values, advantages, targets, weights = (
+            _flat(x, recurrent) for x in (minibatch.actions, minibatch.log_probs,
+                                          minibatch.values, minibatch.advantages,
+                                          minibatch.targets, minibatch.weights))
+        old_outputs = reference_outputs
         log_probs = log_prob(self.action_spec, outputs, actions)
         # weights sum to the minibatch size, so every weighted mean is a mean over used samples.
         weights = weights * weights.size / jnp.maximum(jnp.sum(weights), 1.0)
@@ -407,42 +518,73 @@ class ActorCriticAgent:
         state = state._replace(params=params, opt_state=opt_state, updates=state.updates + 1)
         return state, metrics
 
+    def _sequence_epochs(self, whole: Minibatch, key):
+        """(epoch function, orders) for a recurrent agent: each minibatch is a random set of
+        whole environment sequences [T, B/m, ...] with their starts and initial carries, so
+        the core replays exactly the episodes (and resets) the rollout saw."""
+        minibatches, epochs = self.config.minibatches, self.config.epochs
+        envs = whole.values.shape[1]
+        time_major = whole._replace(initial_carry=())
+        carries = whole.initial_carry
+
+        def epoch(state, order):
+            def split_time_major(x):
+                x = x[:, order].reshape((x.shape[0], minibatches, -1, *x.shape[2:]))
+                return jnp.moveaxis(x, 1, 0)
+
+            shuffled = jax.tree.map(split_time_major, time_major)
+            shuffled = shuffled._replace(initial_carry=jax.tree.map(
+                lambda c: c[order].reshape((minibatches, -1, *c.shape[1:])), carries))
+            return jax.lax.scan(self.gradient_step, state, shuffled)
+
+        if minibatches > 1:
+            orders = jax.vmap(lambda k: jax.random.permutation(k, envs))(
+                jax.random.split(key, epochs))
+        else:
+            orders = jnp.broadcast_to(jnp.arange(envs), (epochs, envs))
+        return epoch, orders
+
     def update(self, state: AgentState, batch: Batch, key):
         """`epochs` × `minibatches` gradient steps on one rollout; returns (state, metrics)."""
         advantages, targets, weights = self.advantages(state, batch)
         if self.config.surrogate == "cacla":
             advantages, state = self.cacla_gate(state, advantages)
-        size = batch.rewards.size
-        flat = tuple(x.reshape((size, *x.shape[2:])) for x in (
-            batch.observations, batch.actions, batch.log_probs, batch.values,
-            advantages, targets, weights, batch.policy_outputs))
-        minibatches = self.config.minibatches
+        whole = Minibatch(batch.observations, batch.actions, batch.log_probs, batch.values,
+                          advantages, targets, weights, batch.policy_outputs)
+        minibatches, epochs = self.config.minibatches, self.config.epochs
         extra = {}
-        if self.config.surrogate == "trpo":
-            from pgax.agents.trpo import policy_step
-
-            adv = flat[4]
-            if self.config.normalize_advantages:
-                adv = (adv - jnp.mean(adv)) / (jnp.std(adv) + 1e-8)
-            params, extra = policy_step(self, state.params, flat[0], flat[1], flat[2], flat[7],
-                                        adv)
-            state = state._replace(params=params)
-
-        def epoch(state, order):
-            shuffled = tuple(x[order].reshape((minibatches, -1, *x.shape[1:])) for x in flat)
-            return jax.lax.scan(self.gradient_step, state, shuffled)
-
-        epochs = self.config.epochs
-        if minibatches > 1:
-            orders = epoch_orders(key, epochs, size)
+        if self.recurrent:
+            whole = whole._replace(starts=batch.starts, initial_carry=batch.initial_carry)
+            epoch, orders = self._sequence_epochs(whole, key)
         else:
-            orders = jnp.broadcast_to(jnp.arange(size), (epochs, size))
+            size = batch.rewards.size
+            whole = jax.tree.map(lambda x: x.reshape((size, *x.shape[2:])), whole)
+            if self.config.surrogate == "trpo":
+                from pgax.agents.trpo import policy_step
+
+                adv = whole.advantages
+                if self.config.normalize_advantages:
+                    adv = (adv - jnp.mean(adv)) / (jnp.std(adv) + 1e-8)
+                params, extra = policy_step(self, state.params, whole.observations,
+                                            whole.actions, whole.log_probs,
+                                            whole.policy_outputs, adv)
+                state = state._replace(params=params)
+
+            def epoch(state, order):
+                shuffled = jax.tree.map(
+                    lambda x: x[order].reshape((minibatches, -1, *x.shape[1:])), whole)
+                return jax.lax.scan(self.gradient_step, state, shuffled)
+
+            if minibatches > 1:
+                orders = epoch_orders(key, epochs, size)
+            else:
+                orders = jnp.broadcast_to(jnp.arange(size), (epochs, size))
         state, metrics = jax.lax.scan(epoch, state, orders)
         metrics = dict(jax.tree.map(jnp.mean, metrics), **extra)
         if self.config.kl_target is not None:
             # d = KL(π_old‖π_new) over the whole batch, after all epochs (PPO §4).
-            outputs, _ = self.policy_outputs(state.params, flat[0])
-            reference = self.reference_outputs(state.reference_params, flat[0], flat[7])
+            outputs, _ = self.minibatch_outputs(state.params, whole)
+            reference = self.reference_outputs(state.reference_params, whole)
             d = jnp.mean(kl_divergence(self.action_spec, reference, outputs))
             state = state._replace(kl_coef=adaptive_kl_coefficient(
                 state.kl_coef, d, self.config.kl_target))

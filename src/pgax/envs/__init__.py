@@ -23,6 +23,7 @@ from pgax.envs.base import TabularEnvironment
 from pgax.envs.corridor import ShortCorridor
 from pgax.envs.games import PAYOFF, GameParams, RockPaperScissors, best_response
 from pgax.envs.gridworld import AliasedGridworld
+from pgax.envs.memory import MemoryChain
 from pgax.envs.spec import action_spec, gymnax_ids, make_gymnax, observation_shape
 from pgax.errors import ConfigError
 
@@ -37,6 +38,7 @@ REGISTRY: dict[str, Callable[..., object]] = {
     "RockPaperScissors-exploiter": lambda: RockPaperScissors(opponent="exploiter"),
     "RockPaperScissors-self_play": lambda: RockPaperScissors(opponent="self_play"),
     "ContinuousBandit": ContinuousBandit,
+    "MemoryChain": MemoryChain,
 }
 
 
@@ -57,6 +59,7 @@ def make(name: str, **kwargs):
 
 
 __all__ = [
+    "MemoryChain",
     "PAYOFF",
     "REGISTRY",
     "AliasedGridworld",

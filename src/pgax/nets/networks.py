@@ -31,6 +31,7 @@ from pgax.errors import ConfigError
 
 _ACTIVATIONS = {"tanh": jnp.tanh, "relu": nn.relu}
 STD_MODES = ("fixed", "state_independent", "state_dependent")
+CORES = ("none", "gru", "lstm")
 
 
 def _orthogonal(gain: float):
@@ -46,6 +47,9 @@ class ActionSpec:
     action_dim: int = 0
     low: tuple[float, ...] = ()
     high: tuple[float, ...] = ()
+    # How a Gaussian sample u reaches the box: "clip" steps the environment with clip(u) and
+    # scores u; "tanh" steps it with a = mid + half·tanh(u) and scores a by change of variables.
+    bounds: Literal["clip", "tanh"] = "clip"
 
     @property
     def discrete(self) -> bool:
@@ -152,6 +156,13 @@ class NetworkConfig:
     shared_torso: bool = False
     std: Literal["fixed", "state_independent", "state_dependent"] = "state_independent"
     initial_log_std: float = 0.0
+    action_bounds: Literal["clip", "tanh"] = "clip"
+    core: Literal["none", "gru", "lstm"] = "none"
+    core_size: int = 128
+
+    @property
+    def recurrent(self) -> bool:
+        return self.core != "none"
 
     def __post_init__(self):
         if self.torso not in ("mlp", "nature_cnn", "minatar_cnn"):
@@ -166,6 +177,14 @@ class NetworkConfig:
             raise ConfigError(f"activation is {self.activation!r}; it must be 'tanh' or 'relu'.")
         if self.std not in STD_MODES:
             raise ConfigError(f"std is {self.std!r}; it must be one of {', '.join(STD_MODES)}.")
+        if self.core not in CORES:
+            raise ConfigError(f"core is {self.core!r}; it must be one of {', '.join(CORES)}.")
+        if not isinstance(self.core_size, int) or isinstance(self.core_size, bool) \
+                or self.core_size < 1:
+            raise ConfigError(f"core_size is {self.core_size!r}; it must be an integer >= 1.")
+        if self.action_bounds not in ("clip", "tanh"):
+            raise ConfigError(
+                f"action_bounds is {self.action_bounds!r}; it must be 'clip' or 'tanh'.")
 
 
 def _torso(config: NetworkConfig, observation_ndim: int) -> nn.Module:
@@ -174,8 +193,36 @@ def _torso(config: NetworkConfig, observation_ndim: int) -> nn.Module:
     return CNNTorso("nature" if config.torso == "nature_cnn" else "minatar")
 
 
+def _core(config: NetworkConfig) -> nn.Module:
+    if config.core == "gru":
+        return nn.GRUCell(config.core_size)
+    return nn.OptimizedLSTMCell(config.core_size)
+
+
+def initial_carry(config: NetworkConfig, batch: int):
+    """The zero agent state of `batch` fresh episodes: a GRU's h, or an LSTM's (c, h), for the
+    actor's core and, with separate torsos, the critic's."""
+    zeros = jnp.zeros((batch, config.core_size), jnp.float32)
+    zero = (zeros, zeros) if config.core == "lstm" else zeros
+    return {"actor": zero} if config.shared_torso else {"actor": zero, "critic": zero}
+
+
+def reset_carry(carry, starts):
+    """The recurrent state with every row whose episode starts now (starts[i]) set to zero."""
+    def reset(x):
+        return jnp.where(starts.reshape(starts.shape + (1,) * (x.ndim - starts.ndim)), 0.0, x)
+
+    return jax.tree.map(reset, carry)
+
+
 class ActorCriticNetwork(nn.Module):
-    """observations [N, *obs] ↦ (policy head output [N, ...], v [N])."""
+    """observations [N, *obs] ↦ (policy head output [N, ...], v [N]).
+
+    With a recurrent core (config.core "gru" or "lstm") each torso feeds a GRU (Cho et al.
+    2014) or LSTM (Hochreiter & Schmidhuber 1997) cell, so the agent state is
+    s_t = f(s_{t−1}, φ(o_t)) (Lecture 6, "agent state"), and the heads read s_t. `step` is one
+    time step from a carry; `__call__` and `value` are for feed-forward networks only.
+    """
 
     config: NetworkConfig
     action: ActionSpec
@@ -191,6 +238,10 @@ class ActorCriticNetwork(nn.Module):
         self.actor_torso = _torso(self.config, self.observation_ndim)
         if not self.config.shared_torso:
             self.critic_torso = _torso(self.config, self.observation_ndim)
+        if self.config.recurrent:
+            self.actor_core = _core(self.config)
+            if not self.config.shared_torso:
+                self.critic_core = _core(self.config)
 
     def __call__(self, observations):
         actor_features = self.actor_torso(observations)
@@ -202,25 +253,71 @@ class ActorCriticNetwork(nn.Module):
         torso = self.actor_torso if self.config.shared_torso else self.critic_torso
         return self.value_head(torso(observations))
 
+    def step(self, carry, observations, starts):
+        """One step: (carry', (policy head output, v)). Rows with starts[i] begin an episode,
+        so their carry is reset to zero before o_t is read."""
+        carry = reset_carry(carry, starts)
+        actor_carry, actor_features = self.actor_core(carry["actor"],
+                                                      self.actor_torso(observations))
+        new = {"actor": actor_carry}
+        if self.config.shared_torso:
+            critic_features = actor_features
+        else:
+            new["critic"], critic_features = self.critic_core(
+                carry["critic"], self.critic_torso(observations))
+        return new, (self.policy_head(actor_features), self.value_head(critic_features))
+
+    def step_value(self, carry, observations):
+        """v of observations that continue the carry's episodes (no reset), e.g. the true
+        final observation of an episode cut by a time limit."""
+        if self.config.shared_torso:
+            _, features = self.actor_core(carry["actor"], self.actor_torso(observations))
+        else:
+            _, features = self.critic_core(carry["critic"], self.critic_torso(observations))
+        return self.value_head(features)
+
+
+def _half_range(spec: ActionSpec):
+    low, high = jnp.asarray(spec.low), jnp.asarray(spec.high)
+    return 0.5 * (low + high), 0.5 * (high - low)
+
+
+def log_abs_det_squash(spec: ActionSpec, pre_tanh):
+    """Σ_i ln |da_i/du_i| for a = mid + half·tanh(u): ln half_i + ln(1 − tanh² u_i), with
+    ln(1 − tanh² u) = 2 (ln 2 − u − softplus(−2u)) so that it stays finite for large |u|."""
+    _, half = _half_range(spec)
+    log_dtanh = 2.0 * (jnp.log(2.0) - pre_tanh - jax.nn.softplus(-2.0 * pre_tanh))
+    return jnp.sum(jnp.log(half) + log_dtanh, axis=-1)
+
 
 def log_prob(spec: ActionSpec, outputs, actions):
     """ln π(a|s) from the policy head's output.
 
     Softmax: ln π(a|s) = h(s, a) − ln Σ_b exp h(s, b) (S&B eq. 13.2). Gaussian:
-    ln N(a; μ, diag σ²) = −½ Σ_i [((a_i − μ_i)/σ_i)² + 2 ln σ_i + ln 2π] (S&B eq. 13.18), on the
-    unbounded sample: the runner clips it to the box only when stepping the environment (the
-    usual PPO treatment of bounds, Schulman et al. 2017).
+    ln N(u; μ, diag σ²) = −½ Σ_i [((u_i − μ_i)/σ_i)² + 2 ln σ_i + ln 2π] (S&B eq. 13.18), of
+    the unbounded sample u that agents store as their action. With `spec.bounds == "clip"`
+    that is the whole score and the runner clips u only when stepping the environment (the
+    usual PPO treatment, Schulman et al. 2017). With "tanh" the environment receives
+    a = mid + half·tanh(u), and ln π(a|s) = ln N(u; μ, σ²) − Σ_i ln |da_i/du_i| (change of
+    variables; Haarnoja et al. 2018, arXiv 1801.01290, appendix C).
     """
     if spec.discrete:
         log_pi = jax.nn.log_softmax(outputs, axis=-1)
         return jnp.take_along_axis(log_pi, actions[..., None].astype(jnp.int32), axis=-1)[..., 0]
     mean, log_std = jnp.split(outputs, 2, axis=-1)
     z = (actions - mean) * jnp.exp(-log_std)
-    return -0.5 * jnp.sum(z**2 + 2.0 * log_std + jnp.log(2.0 * jnp.pi), axis=-1)
+    gaussian = -0.5 * jnp.sum(z**2 + 2.0 * log_std + jnp.log(2.0 * jnp.pi), axis=-1)
+    if spec.bounds == "tanh":
+        return gaussian - log_abs_det_squash(spec, actions)
+    return gaussian
 
 
 def entropy(spec: ActionSpec, outputs):
-    """H[π(·|s)]: −Σ_a π(a|s) ln π(a|s), or Σ_i (ln σ_i + ½ ln 2πe) for a Gaussian."""
+    """H[π(·|s)]: −Σ_a π(a|s) ln π(a|s), or Σ_i (ln σ_i + ½ ln 2πe) for a Gaussian.
+
+    With tanh bounds this is the entropy of the Gaussian over u, which has a closed form and
+    rises with σ as the squashed distribution's does; the squashed one has none (SAC
+    estimates it by samples instead)."""
     if spec.discrete:
         log_pi = jax.nn.log_softmax(outputs, axis=-1)
         return -jnp.sum(jnp.exp(log_pi) * log_pi, axis=-1)
@@ -230,6 +327,9 @@ def entropy(spec: ActionSpec, outputs):
 
 def kl_divergence(spec: ActionSpec, p_outputs, q_outputs):
     """KL(p‖q) between the policies two head outputs describe, in closed form.
+
+    An invertible map of the sample (tanh bounds) leaves the KL unchanged, so the Gaussian
+    formula is exact for squashed policies too.
 
     Softmax: Σ_a p(a) (ln p(a) − ln q(a)). Diagonal Gaussians:
     Σ_i [ ln(σ_q/σ_p) + (σ_p² + (μ_p − μ_q)²)/(2σ_q²) − ½ ].
@@ -246,15 +346,20 @@ def kl_divergence(spec: ActionSpec, p_outputs, q_outputs):
 
 
 def greedy_action(spec: ActionSpec, outputs):
-    """argmax_a π(a|s) for a softmax policy; the mean μ(s) for a Gaussian."""
+    """argmax_a π(a|s) for a softmax policy; the mean μ(s) (before any bounds) for a Gaussian."""
     if spec.discrete:
         return jnp.argmax(outputs, axis=-1)
     return jnp.split(outputs, 2, axis=-1)[0]
 
 
-def clip_to_bounds(spec: ActionSpec, action):
+def env_action(spec: ActionSpec, action):
+    """What the environment is stepped with: a discrete action as it is, a Gaussian sample u
+    clipped to the box ("clip") or mapped into it by mid + half·tanh(u) ("tanh")."""
     if spec.discrete:
         return action
+    if spec.bounds == "tanh":
+        mid, half = _half_range(spec)
+        return mid + half * jnp.tanh(action)
     return jnp.clip(action, jnp.asarray(spec.low), jnp.asarray(spec.high))
 
 

@@ -5,6 +5,10 @@
     state, metrics = runner.run(state, iterations)         # one lax.scan over iterations
     returns = runner.evaluate(state.agent, key, episodes)  # greedy episodes, compiled too
 
+A recurrent agent's state s_t rides along with the environments: the carry is reset where an
+episode starts, carried across rollout boundaries, and stored with each rollout (its carry at
+the first step and the start flags) so the update replays exactly the sequences it acted on.
+
 One iteration = a rollout of `rollout_length` steps from `num_envs` environments (a lax.scan
 over time, vmapped over environments) followed by the agent's update. Three things keep the
 rollout cheap on a CPU, where every XLA op costs microseconds whatever its size:
@@ -26,7 +30,7 @@ import jax.numpy as jnp
 
 from pgax.agents.actor_critic import ActorCriticAgent, AgentState, Batch
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
-from pgax.nets.networks import clip_to_bounds, greedy_action
+from pgax.nets.networks import env_action, greedy_action
 
 
 class RunnerState(NamedTuple):
@@ -37,6 +41,8 @@ class RunnerState(NamedTuple):
     episode_length: jax.Array
     discounted_return: jax.Array  # for reward scaling
     key: jax.Array
+    carry: object = ()  # a recurrent agent's state s_t for each environment; () if none
+    starts: jax.Array | None = None  # [B] the current observation begins an episode
 
 
 def _select(done, new, old):
@@ -72,9 +78,11 @@ class CompiledRunner:
         if self.config.normalize_observations:
             agent_state = agent_state._replace(
                 observation_stats=update_running_mean_std(agent_state.observation_stats, raw))
-        zeros = jnp.zeros(self.config.num_envs, jnp.float32)
+        envs = self.config.num_envs
+        zeros = jnp.zeros(envs, jnp.float32)
         return RunnerState(agent_state, env_state, self._observe(agent_state, raw), zeros,
-                           zeros.astype(jnp.int32), zeros, key)
+                           zeros.astype(jnp.int32), zeros, key, self.agent.initial_carry(envs),
+                           jnp.ones(envs, bool))
 
     def rollout(self, state: RunnerState):
         """`rollout_length` steps of every environment; returns (state, Batch, episode stats)."""
@@ -89,12 +97,16 @@ class CompiledRunner:
         is_truncated = jax.vmap(env.is_truncated, in_axes=(0, None))
         spec = self.agent.action_spec
 
+        recurrent = self.agent.recurrent
+
         def step(carry, xs):
-            agent_state, env_state, obs, ep_return, ep_length, disc_return, tally = carry
+            (agent_state, env_state, obs, ep_return, ep_length, disc_return, tally, core,
+             starts) = carry
             noise_t, keys_t, reset_raw_t, reset_state_t = xs
-            actions, log_probs, values, outputs = self.agent.act(agent_state, obs, noise_t)
+            core_after, (actions, log_probs, values, outputs) = self.agent.act_step(
+                agent_state, core, obs, starts, noise_t)
             raw_next, next_state, reward, terminated, _ = step_env(
-                keys_t, env_state, clip_to_bounds(spec, actions), params)
+                keys_t, env_state, env_action(spec, actions), params)
             reward = jnp.asarray(reward, jnp.float32)
             terminated = jnp.asarray(terminated, bool)
             truncated = jnp.logical_and(is_truncated(next_state, params), ~terminated)
@@ -124,17 +136,25 @@ class CompiledRunner:
                      tally[2] + jnp.sum(done_f * ep_length))
             ep_return = jnp.where(done, 0.0, ep_return)
             ep_length = jnp.where(done, 0, ep_length)
+            # A recurrent critic values S_{t+1} from the carry after S_t, before any reset.
+            next_values = self.agent.next_values(agent_state.params, core_after, next_obs)
             transition = Batch(obs, actions, log_probs, values, train_reward, terminated,
-                               truncated, next_obs, outputs)
+                               truncated, next_obs, outputs,
+                               starts=starts if recurrent else None, next_values=next_values)
             return (agent_state, env_state, obs_after, ep_return, ep_length, disc_return,
-                    tally), transition
+                    tally, core_after, done), transition
 
         zero = jnp.zeros((), jnp.float32)
         carry = (state.agent, state.env_state, state.observations, state.episode_return,
-                 state.episode_length, state.discounted_return, (zero, zero, zero))
+                 state.episode_length, state.discounted_return, (zero, zero, zero), state.carry,
+                 state.starts)
         carry, batch = jax.lax.scan(step, carry, (noise, step_keys, reset_raw, reset_states))
-        agent_state, env_state, obs, ep_return, ep_length, disc_return, tally = carry
-        state = RunnerState(agent_state, env_state, obs, ep_return, ep_length, disc_return, key)
+        (agent_state, env_state, obs, ep_return, ep_length, disc_return, tally, core,
+         starts) = carry
+        if recurrent:
+            batch = batch._replace(initial_carry=state.carry)
+        state = RunnerState(agent_state, env_state, obs, ep_return, ep_length, disc_return, key,
+                            core, starts)
         return state, batch, tally
 
     def iteration(self, state: RunnerState):
@@ -167,27 +187,27 @@ class CompiledRunner:
         is_truncated = jax.vmap(env.is_truncated, in_axes=(0, None))
 
         def cond(carry):
-            t, _, _, _, done = carry
+            t, _, _, _, done, _ = carry
             return jnp.logical_and(t < max_steps, ~jnp.all(done))
 
         def body(carry):
-            t, env_state, raw, total, done = carry
+            t, env_state, raw, total, done, core = carry
             step_key = jax.random.fold_in(key, t)
-            outputs, _ = self.agent.policy_outputs(agent_state.params,
-                                                   self._observe(agent_state, raw))
+            starts = jnp.broadcast_to(t == 0, (episodes,))
+            core, (outputs, values) = self.agent.step_outputs(
+                agent_state.params, core, self._observe(agent_state, raw), starts)
             if greedy:
                 actions = greedy_action(spec, outputs)
             else:
                 noise = self.agent.action_noise(step_key, (episodes,))
-                actions, _, _, _ = self.agent.act(
-                    agent_state, self._observe(agent_state, raw), noise)
+                actions = self.agent.sample_actions(outputs, values, noise)[0]
             keys = jax.random.split(jax.random.fold_in(step_key, 1), episodes)
             raw, env_state, reward, terminated, _ = step_env(
-                keys, env_state, clip_to_bounds(spec, actions), params)
+                keys, env_state, env_action(spec, actions), params)
             total = total + jnp.where(done, 0.0, reward)
             ended = jnp.logical_or(terminated, is_truncated(env_state, params))
-            return t + 1, env_state, raw, total, jnp.logical_or(done, ended)
+            return t + 1, env_state, raw, total, jnp.logical_or(done, ended), core
 
         init = (jnp.zeros((), jnp.int32), env_state, raw, jnp.zeros(episodes, jnp.float32),
-                jnp.zeros(episodes, bool))
+                jnp.zeros(episodes, bool), self.agent.initial_carry(episodes))
         return jax.lax.while_loop(cond, body, init)[3]
