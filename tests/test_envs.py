@@ -10,9 +10,11 @@ from pgax.errors import ConfigError
 
 STEPS, PARALLEL = 400, 256
 # Environments with an exact model (the exploiter remembers the whole history, self-play has
-# two learners, and the continuous bandit has infinitely many actions).
+# two learners, the continuous bandit has infinitely many actions, and the memory chain's
+# hidden context makes it a POMDP on purpose).
 MODELLED = sorted(set(envs.REGISTRY) - {"RockPaperScissors-exploiter",
-                                        "RockPaperScissors-self_play", "ContinuousBandit"})
+                                        "RockPaperScissors-self_play", "ContinuousBandit",
+                                        "MemoryChain"})
 
 
 def _rollout(env, params, key):
@@ -211,3 +213,32 @@ def test_continuous_bandit_expected_reward_is_the_closed_form():
     rewards = np.asarray(jax.vmap(pull)(keys))
     exact = env.expected_reward(params, mean, std)
     assert abs(rewards.mean() - exact) <= 5 * rewards.std() / np.sqrt(rewards.size)
+
+
+def test_memory_chain_shows_the_context_first_the_query_last_and_pays_only_for_memory():
+    env, params = envs.make("MemoryChain", num_bits=3, memory_length=5)
+    keys = jax.random.split(jax.random.PRNGKey(0), 2000)
+    obs, state = jax.vmap(env.reset_env, (0, None))(keys, params)
+    context, query = np.asarray(state.context), np.asarray(state.query)
+    np.testing.assert_array_equal(obs[:, 2:], 2 * context - 1)
+    seen, total_oracle, total_blind = [obs], 0.0, 0.0
+    oracle_state = blind_state = state
+    for t in range(5):
+        oracle_action = jnp.asarray(context[np.arange(2000), query])
+        o, oracle_state, r_oracle, done, _ = jax.vmap(env.step_env, (0, 0, 0, None))(
+            keys, oracle_state, oracle_action, params)
+        _, blind_state, r_blind, _, _ = jax.vmap(env.step_env, (0, 0, 0, None))(
+            keys, blind_state, jnp.zeros(2000, jnp.int32), params)
+        total_oracle += np.asarray(r_oracle)
+        total_blind += np.asarray(r_blind)
+        assert bool(jnp.all(done)) == (t == 4)
+        if t < 4:
+            seen.append(o)
+    for t, o in enumerate(seen):
+        np.testing.assert_allclose(o[:, 0], 1 - t / 5)
+        np.testing.assert_array_equal(o[:, 1], query if t == 4 else 0)
+        if t > 0:
+            np.testing.assert_array_equal(o[:, 2:], 0)  # the context is never shown again
+    np.testing.assert_array_equal(total_oracle, 1.0)
+    assert abs(total_blind.mean()) < 0.1  # a fixed answer is right half the time: E = 0
+    assert set(np.unique(total_blind)) == {-1.0, 1.0}

@@ -119,6 +119,10 @@ class Train:
     """recurrent agent state after the torso (ppo, ppo_kl, a2c, reinforce, kl_pg)"""
     core_size: int | None = None
     """units of the GRU/LSTM core"""
+    auxiliary: tuple[Literal["reward", "next_observation"], ...] | None = None
+    """auxiliary predictions from the policy torso (feed-forward agents)"""
+    auxiliary_coef: float | None = None
+    """weight of the auxiliary losses"""
     progress: bool = True
     """show a progress bar"""
 
@@ -126,7 +130,7 @@ class Train:
         names = ("num_envs", "rollout_length", "epochs", "minibatches", "learning_rate", "gamma",
                  "gae_lambda", "clip_eps", "entropy_coef", "value_coef", "hidden_sizes",
                  "normalize_observations", "normalize_rewards", "torso", "shared_torso", "std",
-                 "action_bounds", "core", "core_size")
+                 "action_bounds", "core", "core_size", "auxiliary", "auxiliary_coef")
         return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
 
 

@@ -101,6 +101,7 @@ class ActorCriticConfig(NetworkConfig):
     kl_reference: Literal["old", "fixed"] = "old"
     cacla_variance: bool = False
     cacla_variance_rate: float = 0.001
+    auxiliary_coef: float = 1.0
 
     def __post_init__(self):
         super().__post_init__()
@@ -128,6 +129,7 @@ class ActorCriticConfig(NetworkConfig):
         check_non_negative("entropy_coef", self.entropy_coef)
         check_non_negative("value_coef", self.value_coef)
         check_non_negative("kl_coef", self.kl_coef)
+        check_non_negative("auxiliary_coef", self.auxiliary_coef)
         check_step_size("kl_target", self.kl_target, allow_none=True)
         check_choice("kl_reference", self.kl_reference, ("old", "fixed"))
         if self.kl_target is not None and self.kl_coef <= 0:
@@ -157,7 +159,7 @@ class ActorCriticConfig(NetworkConfig):
     def network(self) -> NetworkConfig:
         return NetworkConfig(self.torso, self.hidden_sizes, self.activation, self.shared_torso,
                              self.std, self.initial_log_std, self.action_bounds, self.core,
-                             self.core_size)
+                             self.core_size, self.auxiliary)
 
     @property
     def steps_per_iteration(self) -> int:
@@ -205,6 +207,8 @@ class Minibatch(NamedTuple):
     policy_outputs: jax.Array  # π_old's head output
     starts: jax.Array | None = None
     initial_carry: object = ()
+    rewards: jax.Array | None = None  # targets of the auxiliary heads
+    next_observations: jax.Array | None = None
 
 
 def _flat(x, sequences: bool):
@@ -275,7 +279,8 @@ class ActorCriticAgent:
     @property
     def network(self) -> ActorCriticNetwork:
         return ActorCriticNetwork(self.config.network, self.action_spec,
-                                  len(self.observation_shape))
+                                  len(self.observation_shape),
+                                  int(math.prod(self.observation_shape)))
 
     def _base_optimizer(self) -> optax.GradientTransformation:
         # eps=1e-5 as in the PPO and A2C reference implementations (Huang et al. 2022, detail 3).
@@ -303,6 +308,9 @@ class ActorCriticAgent:
         if self.recurrent:
             params = self.network.init(key, self.initial_carry(1), observation,
                                        jnp.ones(1, bool), method=ActorCriticNetwork.step)
+        elif self.config.auxiliary:
+            params = self.network.init(key, observation, self._dummy_actions(1),
+                                       method=ActorCriticNetwork.with_auxiliary)
         else:
             params = self.network.init(key, observation)
         values = dict(self.config.hyper, **(hyper or {}))
@@ -322,6 +330,11 @@ class ActorCriticAgent:
 
     def policy_outputs(self, params, observations):
         return self.network.apply(params, observations)
+
+    def _dummy_actions(self, batch: int):
+        if self.action_spec.discrete:
+            return jnp.zeros(batch, jnp.int32)
+        return jnp.zeros((batch, self.action_spec.action_dim), jnp.float32)
 
     def step_outputs(self, params, carry, observations, starts):
         """(carry', (policy head output, v)) of one time step; feed-forward agents carry ()."""
@@ -416,9 +429,31 @@ class ActorCriticAgent:
     def loss(self, params, hyper: Hyper, minibatch: Minibatch, kl_coef=0.0,
              reference_params=()):
         """L = L_π + c_v L_v − c_H H[π] (+ β KL) on one minibatch; returns (L, metrics)."""
-        outputs, values = self.minibatch_outputs(params, minibatch)
         reference = self.reference_outputs(reference_params, minibatch)
-        return self.loss_terms(outputs, values, hyper, minibatch, kl_coef, reference)
+        if not self.config.auxiliary:
+            outputs, values = self.minibatch_outputs(params, minibatch)
+            return self.loss_terms(outputs, values, hyper, minibatch, kl_coef, reference)
+        outputs, values, predictions = self.network.apply(
+            params, minibatch.observations, minibatch.actions,
+            method=ActorCriticNetwork.with_auxiliary)
+        total, metrics = self.loss_terms(outputs, values, hyper, minibatch, kl_coef, reference)
+        auxiliary = self.auxiliary_losses(predictions, minibatch)
+        total = total + self.config.auxiliary_coef * sum(auxiliary.values())
+        return total, dict(metrics, **{f"auxiliary_{k}_loss": v for k, v in auxiliary.items()})
+
+    def auxiliary_losses(self, predictions, minibatch: Minibatch):
+        """Mean squared errors of the auxiliary predictions: ½(R̂ − R_{t+1})² and
+        ½ mean_i(Ŝ_{t+1,i} − S_{t+1,i})² over the observation's elements (normalised the
+        way the agent sees them)."""
+        losses = {}
+        if "reward" in predictions:
+            losses["reward"] = 0.5 * jnp.mean((predictions["reward"] - minibatch.rewards) ** 2)
+        if "next_observation" in predictions:
+            target = minibatch.next_observations.reshape(
+                (minibatch.next_observations.shape[0], -1))
+            losses["next_observation"] = 0.5 * jnp.mean(
+                (predictions["next_observation"] - target) ** 2)
+        return losses
 
     def loss_terms(self, outputs, values, hyper: Hyper, minibatch: Minibatch, kl_coef,
                    reference_outputs):
@@ -551,6 +586,9 @@ class ActorCriticAgent:
             advantages, state = self.cacla_gate(state, advantages)
         whole = Minibatch(batch.observations, batch.actions, batch.log_probs, batch.values,
                           advantages, targets, weights, batch.policy_outputs)
+        if self.config.auxiliary:
+            whole = whole._replace(rewards=batch.rewards,
+                                   next_observations=batch.next_observations)
         minibatches, epochs = self.config.minibatches, self.config.epochs
         extra = {}
         if self.recurrent:

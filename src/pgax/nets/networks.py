@@ -32,6 +32,7 @@ from pgax.errors import ConfigError
 _ACTIVATIONS = {"tanh": jnp.tanh, "relu": nn.relu}
 STD_MODES = ("fixed", "state_independent", "state_dependent")
 CORES = ("none", "gru", "lstm")
+AUXILIARY_TARGETS = ("reward", "next_observation")
 
 
 def _orthogonal(gain: float):
@@ -159,6 +160,7 @@ class NetworkConfig:
     action_bounds: Literal["clip", "tanh"] = "clip"
     core: Literal["none", "gru", "lstm"] = "none"
     core_size: int = 128
+    auxiliary: tuple[str, ...] = ()  # any of AUXILIARY_TARGETS
 
     @property
     def recurrent(self) -> bool:
@@ -182,6 +184,22 @@ class NetworkConfig:
         if not isinstance(self.core_size, int) or isinstance(self.core_size, bool) \
                 or self.core_size < 1:
             raise ConfigError(f"core_size is {self.core_size!r}; it must be an integer >= 1.")
+        if isinstance(self.auxiliary, str):
+            object.__setattr__(self, "auxiliary", (self.auxiliary,))
+        object.__setattr__(self, "auxiliary", tuple(self.auxiliary))
+        unknown = [t for t in self.auxiliary if t not in AUXILIARY_TARGETS]
+        if unknown or len(set(self.auxiliary)) != len(self.auxiliary):
+            raise ConfigError(
+                f"auxiliary is {self.auxiliary!r}; it must list distinct targets from "
+                f"{', '.join(AUXILIARY_TARGETS)}.")
+        if self.auxiliary and self.recurrent:
+            raise ConfigError(
+                "auxiliary heads are not implemented on a recurrent core yet; use core='none' "
+                "or auxiliary=().")
+        if "next_observation" in self.auxiliary and self.torso != "mlp":
+            raise ConfigError(
+                "auxiliary 'next_observation' predicts the whole observation, which is meant "
+                "for vector observations; with an image torso use auxiliary=('reward',).")
         if self.action_bounds not in ("clip", "tanh"):
             raise ConfigError(
                 f"action_bounds is {self.action_bounds!r}; it must be 'clip' or 'tanh'.")
@@ -227,6 +245,7 @@ class ActorCriticNetwork(nn.Module):
     config: NetworkConfig
     action: ActionSpec
     observation_ndim: int = 1
+    observation_size: int = 0  # elements of one observation (for a next-observation head)
 
     def setup(self):
         if self.action.discrete:
@@ -238,6 +257,12 @@ class ActorCriticNetwork(nn.Module):
         self.actor_torso = _torso(self.config, self.observation_ndim)
         if not self.config.shared_torso:
             self.critic_torso = _torso(self.config, self.observation_ndim)
+        if "reward" in self.config.auxiliary:
+            self.reward_head = nn.Dense(1, kernel_init=_orthogonal(1.0))
+        if "next_observation" in self.config.auxiliary:
+            # Starts near Ŝ_{t+1} = S_t: it predicts the change, which is small and well scaled.
+            self.next_observation_head = nn.Dense(self.observation_size,
+                                                  kernel_init=_orthogonal(0.01))
         if self.config.recurrent:
             self.actor_core = _core(self.config)
             if not self.config.shared_torso:
@@ -252,6 +277,30 @@ class ActorCriticNetwork(nn.Module):
     def value(self, observations):
         torso = self.actor_torso if self.config.shared_torso else self.critic_torso
         return self.value_head(torso(observations))
+
+    def with_auxiliary(self, observations, actions):
+        """(policy head output, v, predictions): the auxiliary heads read the policy torso's
+        features φ(S_t) with the action A_t (one-hot if discrete) and predict R_{t+1} and/or
+        the flattened S_{t+1} as S_t + Δ̂(φ, A_t) (Jaderberg et al. 2017, arXiv 1611.05397,
+        "UNREAL"; a residual next-state model as in Chua et al. 2018, arXiv 1805.12114;
+        Lecture 6, "shared torsos"). Their losses train the torso alongside L_π."""
+        actor_features = self.actor_torso(observations)
+        critic_features = (actor_features if self.config.shared_torso
+                           else self.critic_torso(observations))
+        if self.action.discrete:
+            action_input = jax.nn.one_hot(actions, self.action.num_actions)
+        else:
+            action_input = actions.reshape((*actions.shape[:-1], -1))
+        x = jnp.concatenate([actor_features, jax.lax.stop_gradient(action_input)], axis=-1)
+        predictions = {}
+        if "reward" in self.config.auxiliary:
+            predictions["reward"] = self.reward_head(x)[..., 0]
+        if "next_observation" in self.config.auxiliary:
+            flat = observations.reshape((*observations.shape[: observations.ndim
+                                                             - self.observation_ndim], -1))
+            predictions["next_observation"] = (flat.astype(jnp.float32)
+                                               + self.next_observation_head(x))
+        return self.policy_head(actor_features), self.value_head(critic_features), predictions
 
     def step(self, carry, observations, starts):
         """One step: (carry', (policy head output, v)). Rows with starts[i] begin an episode,
