@@ -126,3 +126,11 @@ def test_cacla_rejects_nothing_it_can_use_and_names_a_bad_optimizer():
     spec = envs.action_spec(*envs.make("Pendulum-v1"))
     agent = ActorCriticAgent(agents.make_config("cacla", optimizer="sgd"), spec, (3,))
     assert agent.init(jax.random.PRNGKey(0), 1).opt_state == ()
+
+
+def test_cacla_reaches_the_flag_of_mountain_car_continuous():
+    # Never reaching the flag scores at most 0 (the zero action) and a uniformly random
+    # policy about −33; reaching it is worth +100 minus the fuel.
+    run = train("cacla", "MountainCarContinuous-v0", 600_000, seeds=2, progress=False,
+                evals=1, normalize_observations=True)
+    assert run.eval_return_mean > 50

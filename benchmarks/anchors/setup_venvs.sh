@@ -46,7 +46,7 @@ setup() {  # setup NAME IMPORT-CHECK
 for name in "$@"; do
   case "$name" in
     rejax) setup rejax "import rejax, gymnax, jax; gymnax.make('CartPole-v1'); print(jax.devices())" ;;
-    sb3) setup sb3 "import stable_baselines3, torch; assert torch.__version__.endswith('+cpu'), torch.__version__" ;;
+    sb3) setup sb3 "import stable_baselines3, sb3_contrib, torch; assert torch.__version__.endswith('+cpu'), torch.__version__" ;;
     *) echo "unknown venv $name (rejax|sb3)" >&2; exit 2 ;;
   esac
 done

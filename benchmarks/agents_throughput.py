@@ -1,0 +1,84 @@
+"""Throughput of TRPO, recurrent A2C/PPO and CACLA: pgax against sb3-contrib, same run.
+
+    python benchmarks/agents_throughput.py [--quick] [--skip-setup] [--json PATH]
+
+Rows (configurations in anchors/pgax_agents.py and anchors/sb3_contrib_agents.py):
+- TRPO, CartPole-v1: pgax (1 and 8 seeds vmapped) vs sb3-contrib TRPO (1 seed);
+- recurrent A2C (GRU 64) and recurrent PPO (LSTM 64), CartPole-v1: pgax against its own
+  feed-forward run of the same size (the cost of the agent state; the target is ≤ 2×), and
+  PPO-LSTM against sb3-contrib RecurrentPPO;
+- CACLA, Pendulum-v1: pgax only (no other library ships it).
+Each measurement runs in a fresh process; pgax's steps/s exclude compilation (reported apart).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
+from cartpole_ppo import ANCHORS, HERE, VENVS, ratio, run
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps, for a smoke test")
+    parser.add_argument("--skip-setup", action="store_true", help="use the venvs as they are")
+    parser.add_argument("--json", default=str(HERE / "results" / "agents_throughput.json"))
+    args = parser.parse_args()
+    if not args.skip_setup:
+        subprocess.run(["bash", str(ANCHORS / "setup_venvs.sh"), "sb3"], check=True)
+    sb3 = str(VENVS / "sb3" / "bin" / "python")
+    pgax_steps = "50000" if args.quick else "300000"
+    sb3_steps = "10000" if args.quick else "50000"
+    results: dict = {
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "python": platform.python_version(),
+    }
+    for case in ("trpo", "a2c", "a2c_gru", "ppo", "ppo_lstm", "cacla"):
+        for seeds in (1, 8):
+            results[f"pgax_{case}_{seeds}"] = run(sys.executable, "pgax_agents.py", "--case",
+                                                  case, "--seeds", str(seeds), "--steps",
+                                                  pgax_steps)
+    for case in ("trpo", "ppo_lstm"):
+        results[f"sb3_{case}"] = run(sb3, "sb3_contrib_agents.py", "--case", case, "--steps",
+                                     sb3_steps)
+
+    def sps(key):
+        return results.get(key, {}).get("steps_per_s")
+
+    rows = {}
+    for case in ("trpo", "a2c", "a2c_gru", "ppo", "ppo_lstm", "cacla"):
+        rows[case] = {"pgax_1": sps(f"pgax_{case}_1"), "pgax_8": sps(f"pgax_{case}_8"),
+                      "sb3": sps(f"sb3_{case}"),
+                      "pgax_1_over_sb3": ratio(sps(f"pgax_{case}_1"), sps(f"sb3_{case}"))}
+    for rec, ff in (("a2c_gru", "a2c"), ("ppo_lstm", "ppo")):
+        for seeds in (1, 8):
+            rows[rec][f"feed_forward_over_recurrent_{seeds}"] = ratio(
+                sps(f"pgax_{ff}_{seeds}"), sps(f"pgax_{rec}_{seeds}"))
+    results["summary"] = rows
+    print(f"{'case':10} {'pgax 1 seed':>12} {'pgax 8 seeds':>13} {'sb3-contrib':>12} "
+          f"{'pgax/sb3':>9} {'FF/rec (1)':>11} {'FF/rec (8)':>11}")
+
+    def fmt(x, digits=0):
+        return "—" if x is None else f"{x:,.{digits}f}"
+
+    for case, row in rows.items():
+        print(f"{case:10} {fmt(row['pgax_1']):>12} {fmt(row['pgax_8']):>13} "
+              f"{fmt(row['sb3']):>12} {fmt(row['pgax_1_over_sb3'], 1):>9} "
+              f"{fmt(row.get('feed_forward_over_recurrent_1'), 2):>11} "
+              f"{fmt(row.get('feed_forward_over_recurrent_8'), 2):>11}")
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,61 @@
+"""pgax's TRPO, recurrent A2C/PPO and CACLA: the pgax side of benchmarks/agents_throughput.py.
+
+    python benchmarks/anchors/pgax_agents.py --case trpo|a2c|a2c_gru|ppo|ppo_lstm|cacla
+        [--seeds K] [--steps N] [--json F]
+
+Steps/s is the run's `steps_per_second`: training only, over all vmapped seeds, with the
+ahead-of-time compile reported apart. One greedy evaluation at the end gives the return.
+The configurations are the ones sb3_contrib_agents.py mirrors (CASES below).
+"""
+
+import time
+
+T_START = time.time()
+
+import argparse  # noqa: E402
+from importlib.metadata import version  # noqa: E402
+
+from _report import finish  # noqa: E402  (benchmarks/anchors, stdlib only)
+
+import pgax  # noqa: E402
+
+NET = dict(hidden_sizes=(64, 64), activation="tanh", shared_torso=False)
+CASES = {
+    # algo, env, overrides
+    "trpo": ("trpo", "CartPole-v1", dict(NET, num_envs=8, rollout_length=256, epochs=5,
+                                         minibatches=4, max_kl=0.01, cg_iterations=10)),
+    "a2c": ("a2c", "CartPole-v1", dict(NET, num_envs=8, rollout_length=5)),
+    "a2c_gru": ("a2c", "CartPole-v1", dict(NET, num_envs=8, rollout_length=5, core="gru",
+                                           core_size=64)),
+    "ppo": ("ppo", "CartPole-v1", dict(NET, num_envs=8, rollout_length=128, epochs=4,
+                                       minibatches=4)),
+    "ppo_lstm": ("ppo", "CartPole-v1", dict(NET, num_envs=8, rollout_length=128, epochs=4,
+                                            minibatches=4, core="lstm", core_size=64)),
+    "cacla": ("cacla", "Pendulum-v1", dict(NET, num_envs=32, rollout_length=32, epochs=4,
+                                           minibatches=4)),
+}
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--case", choices=sorted(CASES), required=True)
+    p.add_argument("--steps", type=int, default=300_000, help="env steps per seed")
+    p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--json", default=None)
+    p.add_argument("--t0", type=float, default=None)
+    args = p.parse_args()
+    algo, env, overrides = CASES[args.case]
+    run = pgax.train(algo, env, args.steps, seeds=args.seeds, evals=1, eval_episodes=10,
+                     progress=False, **overrides)
+    finish(dict(
+        library="pgax", case=args.case, algo=algo, env=env, seeds=args.seeds,
+        steps=args.steps, steps_per_s=run.steps_per_second, compile_s=run.compile_s,
+        train_s=run.train_s, eval_return=run.eval_return_mean,
+        config={k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()},
+        versions={m: version(m) for m in ("pgax", "jax", "gymnax")},
+        process_s=time.time() - (args.t0 or T_START),
+    ), args.json)
+
+
+if __name__ == "__main__":
+    main()
