@@ -6,7 +6,8 @@ Rows (configurations in anchors/pgax_agents.py and anchors/sb3_contrib_agents.py
 - TRPO, CartPole-v1: pgax (1 and 8 seeds vmapped) vs sb3-contrib TRPO (1 seed);
 - recurrent A2C (GRU 64) and recurrent PPO (LSTM 64), CartPole-v1: pgax against its own
   feed-forward run of the same size (the cost of the agent state; the target is ≤ 2×), and
-  PPO-LSTM against sb3-contrib RecurrentPPO;
+  PPO-LSTM (whole 128-step rollouts as sequences, and cut into 16-step sequences that start
+  from the stored carry) against sb3-contrib RecurrentPPO (and SB3's PPO, for SB3's own ratio);
 - CACLA, Pendulum-v1: pgax only (no other library ships it).
 Each measurement runs in a fresh process; pgax's steps/s exclude compilation (reported apart).
 """
@@ -41,12 +42,12 @@ def main() -> int:
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "python": platform.python_version(),
     }
-    for case in ("trpo", "a2c", "a2c_gru", "ppo", "ppo_lstm", "cacla"):
+    for case in ("trpo", "a2c", "a2c_gru", "ppo", "ppo_lstm", "ppo_lstm16", "cacla"):
         for seeds in (1, 8):
             results[f"pgax_{case}_{seeds}"] = run(sys.executable, "pgax_agents.py", "--case",
                                                   case, "--seeds", str(seeds), "--steps",
                                                   pgax_steps)
-    for case in ("trpo", "ppo_lstm"):
+    for case in ("trpo", "ppo", "ppo_lstm"):
         results[f"sb3_{case}"] = run(sb3, "sb3_contrib_agents.py", "--case", case, "--steps",
                                      sb3_steps)
 
@@ -54,14 +55,16 @@ def main() -> int:
         return results.get(key, {}).get("steps_per_s")
 
     rows = {}
-    for case in ("trpo", "a2c", "a2c_gru", "ppo", "ppo_lstm", "cacla"):
+    for case in ("trpo", "a2c", "a2c_gru", "ppo", "ppo_lstm", "ppo_lstm16", "cacla"):
         rows[case] = {"pgax_1": sps(f"pgax_{case}_1"), "pgax_8": sps(f"pgax_{case}_8"),
                       "sb3": sps(f"sb3_{case}"),
                       "pgax_1_over_sb3": ratio(sps(f"pgax_{case}_1"), sps(f"sb3_{case}"))}
-    for rec, ff in (("a2c_gru", "a2c"), ("ppo_lstm", "ppo")):
+    for rec, ff in (("a2c_gru", "a2c"), ("ppo_lstm", "ppo"), ("ppo_lstm16", "ppo")):
         for seeds in (1, 8):
             rows[rec][f"feed_forward_over_recurrent_{seeds}"] = ratio(
                 sps(f"pgax_{ff}_{seeds}"), sps(f"pgax_{rec}_{seeds}"))
+    rows["ppo_lstm"]["sb3_feed_forward_over_recurrent"] = ratio(sps("sb3_ppo"),
+                                                                sps("sb3_ppo_lstm"))
     results["summary"] = rows
     print(f"{'case':10} {'pgax 1 seed':>12} {'pgax 8 seeds':>13} {'sb3-contrib':>12} "
           f"{'pgax/sb3':>9} {'FF/rec (1)':>11} {'FF/rec (8)':>11}")
@@ -76,6 +79,8 @@ def main() -> int:
               f"{fmt(row.get('feed_forward_over_recurrent_8'), 2):>11}")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    print("sb3 feed-forward/recurrent PPO:",
+          fmt(rows["ppo_lstm"]["sb3_feed_forward_over_recurrent"], 2))
     print(f"wrote {args.json}")
     return 0
 

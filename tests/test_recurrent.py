@@ -104,3 +104,20 @@ def test_a_memoryless_policy_cannot_do_the_memory_chain_and_a_recurrent_one_can(
     assert lstm_ppo.eval_return_mean >= 0.9
     assert gru_a2c.eval_return_mean >= 0.9
     assert abs(memoryless.eval_return_mean) <= 0.6  # 32 greedy episodes: SE ≈ 0.18
+
+
+@pytest.mark.parametrize("sequence_length", [None, 4])
+def test_the_update_replays_exactly_what_the_rollout_computed(sequence_length):
+    """With one epoch and one minibatch the first gradient step sees π_old itself, so the
+    replayed sequences — whole rollouts, or 4-step pieces starting from the stored carries —
+    must give ratio 1 everywhere: zero KL and nothing clipped."""
+    runner, _ = make_runner("ppo", "MemoryChain", core="lstm", core_size=8, num_envs=4,
+                            rollout_length=8, epochs=1, minibatches=1,
+                            sequence_length=sequence_length)
+    state = runner.init(jax.random.PRNGKey(0), 3)
+    for _ in range(2):  # the second rollout starts mid-episode, from a carried state
+        state, batch, _ = runner.rollout(state)
+    _, metrics = runner.agent.update(state.agent, batch, jax.random.PRNGKey(1))
+    assert abs(float(metrics["approx_kl"])) < 1e-6
+    assert float(metrics["kl"]) < 1e-6
+    assert float(metrics["clip_fraction"]) == 0.0

@@ -1,6 +1,6 @@
 """pgax's TRPO, recurrent A2C/PPO and CACLA: the pgax side of benchmarks/agents_throughput.py.
 
-    python benchmarks/anchors/pgax_agents.py --case trpo|a2c|a2c_gru|ppo|ppo_lstm|cacla
+    python benchmarks/anchors/pgax_agents.py --case trpo|a2c|a2c_gru|ppo|ppo_lstm|ppo_lstm16|cacla
         [--seeds K] [--steps N] [--json F]
 
 Steps/s is the run's `steps_per_second`: training only, over all vmapped seeds, with the
@@ -31,6 +31,9 @@ CASES = {
                                        minibatches=4)),
     "ppo_lstm": ("ppo", "CartPole-v1", dict(NET, num_envs=8, rollout_length=128, epochs=4,
                                             minibatches=4, core="lstm", core_size=64)),
+    "ppo_lstm16": ("ppo", "CartPole-v1", dict(NET, num_envs=8, rollout_length=128, epochs=4,
+                                              minibatches=4, core="lstm", core_size=64,
+                                              sequence_length=16)),
     "cacla": ("cacla", "Pendulum-v1", dict(NET, num_envs=32, rollout_length=32, epochs=4,
                                            minibatches=4)),
 }

@@ -7,7 +7,8 @@ Steps/s of ``model.learn(steps)`` without callbacks; the configurations mirror p
 TRPO with 8 envs × 256 steps, 10 CG steps, damping 0.1, δ = 0.01, 10 line-search halvings,
 5 critic epochs over minibatches of 512, Adam 1e-3; RecurrentPPO with 8 envs × 128 steps,
 4 epochs × 4 minibatches, separate 64-unit LSTMs for actor and critic (SB3 puts the LSTM
-before its 64×64 MLP, pgax after; the same layers either way). Neither SB3 nor any other
+before its 64×64 MLP, pgax after; the same layers either way), and plain PPO with the same
+settings for SB3's own feed-forward/recurrent ratio. Neither SB3 nor any other
 library we know ships CACLA or a recurrent A2C, so those rows have no anchor.
 """
 
@@ -22,6 +23,7 @@ from importlib.metadata import version  # noqa: E402
 import torch  # noqa: E402
 from _report import finish  # noqa: E402
 from sb3_contrib import TRPO, RecurrentPPO  # noqa: E402
+from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
 from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
 
@@ -34,16 +36,18 @@ def build(case, env, seed):
                     n_critic_updates=5, cg_max_steps=10, cg_damping=0.1,
                     line_search_shrinking_factor=0.5, line_search_max_iter=10, target_kl=0.01,
                     learning_rate=1e-3, gamma=0.99, gae_lambda=0.95, policy_kwargs=NET)
-    return RecurrentPPO("MlpLstmPolicy", env, seed=seed, device="cpu", n_steps=128,
-                        batch_size=256, n_epochs=4, learning_rate=1e-3, gamma=0.99,
-                        gae_lambda=0.95, clip_range=0.2, ent_coef=0.01,
+    ppo = dict(n_steps=128, batch_size=256, n_epochs=4, learning_rate=1e-3, gamma=0.99,
+               gae_lambda=0.95, clip_range=0.2, ent_coef=0.01)
+    if case == "ppo":  # the feed-forward run of the same configuration: SB3's own ratio
+        return PPO("MlpPolicy", env, seed=seed, device="cpu", policy_kwargs=NET, **ppo)
+    return RecurrentPPO("MlpLstmPolicy", env, seed=seed, device="cpu",
                         policy_kwargs=dict(NET, lstm_hidden_size=64, shared_lstm=False,
-                                           enable_critic_lstm=True))
+                                           enable_critic_lstm=True), **ppo)
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--case", choices=["trpo", "ppo_lstm"], required=True)
+    p.add_argument("--case", choices=["trpo", "ppo", "ppo_lstm"], required=True)
     p.add_argument("--steps", type=int, default=100_000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", default=None)

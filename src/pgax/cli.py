@@ -119,6 +119,8 @@ class Train:
     """recurrent agent state after the torso (ppo, ppo_kl, a2c, reinforce, kl_pg)"""
     core_size: int | None = None
     """units of the GRU/LSTM core"""
+    sequence_length: int | None = None
+    """recurrent training sequences of this many steps (default: whole rollouts)"""
     auxiliary: tuple[Literal["reward", "next_observation"], ...] | None = None
     """auxiliary predictions from the policy torso (feed-forward agents)"""
     auxiliary_coef: float | None = None
@@ -130,7 +132,7 @@ class Train:
         names = ("num_envs", "rollout_length", "epochs", "minibatches", "learning_rate", "gamma",
                  "gae_lambda", "clip_eps", "entropy_coef", "value_coef", "hidden_sizes",
                  "normalize_observations", "normalize_rewards", "torso", "shared_torso", "std",
-                 "action_bounds", "core", "core_size", "auxiliary", "auxiliary_coef")
+                 "action_bounds", "core", "core_size", "sequence_length", "auxiliary", "auxiliary_coef")
         return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
 
 

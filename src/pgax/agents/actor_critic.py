@@ -102,6 +102,7 @@ class ActorCriticConfig(NetworkConfig):
     cacla_variance: bool = False
     cacla_variance_rate: float = 0.001
     auxiliary_coef: float = 1.0
+    sequence_length: int | None = None  # recurrent training sequences; None: whole rollouts
 
     def __post_init__(self):
         super().__post_init__()
@@ -145,10 +146,19 @@ class ActorCriticConfig(NetworkConfig):
                 f"core is {self.core!r}; recurrent cores are for the policy-gradient surrogates "
                 "(ppo, ppo_kl, a2c, reinforce, kl_pg), not surrogate="
                 f"{self.surrogate!r}; use core='none'.")
-        if self.recurrent and self.num_envs % self.minibatches:
+        if self.sequence_length is not None:
+            check_count("sequence_length", self.sequence_length)
+            if self.rollout_length % self.sequence_length:
+                raise ConfigError(
+                    f"sequence_length is {self.sequence_length}; it must divide rollout_length "
+                    f"= {self.rollout_length} so that the rollout cuts into whole sequences.")
+        sequences = self.num_envs * (self.rollout_length // (self.sequence_length
+                                                             or self.rollout_length))
+        if self.recurrent and sequences % self.minibatches:
             raise ConfigError(
                 f"minibatches is {self.minibatches} with a recurrent core; a minibatch is a set "
-                f"of whole environment sequences, so it must divide num_envs = {self.num_envs}.")
+                f"of whole sequences, so it must divide their number, num_envs × "
+                f"rollout_length / sequence_length = {sequences}.")
         batch = self.num_envs * self.rollout_length
         if batch % self.minibatches:
             raise ConfigError(
@@ -229,9 +239,10 @@ class Batch(NamedTuple):
     next_observations: jax.Array  # the true S_{t+1}, before any automatic reset
     policy_outputs: jax.Array  # π_old's head output at S_t (for the exact KL to π_old)
     # Recurrent agents only: S_t begins an episode (the carry was reset before reading it),
-    # v(S_{t+1}) from the carry after S_t, and the carry at the rollout's start, [B, ...].
+    # the carry after S_t [T, B, ...] (before any reset), and the carry entering the
+    # rollout [B, ...].
     starts: jax.Array | None = None
-    next_values: jax.Array | None = None
+    carries: object = ()
     initial_carry: object = ()
 
 
@@ -344,20 +355,17 @@ class ActorCriticAgent:
                                   method=ActorCriticNetwork.step)
 
     def sequence_outputs(self, params, initial_carry, observations, starts):
-        """Head outputs and values [T, B, ...] of whole sequences [T, B, *obs], one lax.scan
-        over time batched over B, with the carry reset wherever starts[t, b]."""
+        """Head outputs and values [T, B, ...] of whole sequences [T, B, *obs], with the carry
+        reset wherever starts[t, b]. The torsos, input projections and heads run once over
+        all T·B observations; only the cores' W_h h recursion is a lax.scan over time."""
+        network = self.network
+        projected = network.apply(params, observations, method=ActorCriticNetwork.project)
+
         def step(carry, xs):
-            return self.step_outputs(params, carry, *xs)
+            return network.apply(params, carry, *xs, method=ActorCriticNetwork.recur)
 
-        _, (outputs, values) = jax.lax.scan(step, initial_carry, (observations, starts))
-        return outputs, values
-
-    def next_values(self, params, carry, next_observations):
-        """v(S_{t+1}) from the carry after S_t (recurrent); None: computed in the update."""
-        if not self.recurrent:
-            return None
-        return self.network.apply(params, carry, next_observations,
-                                  method=ActorCriticNetwork.step_value)
+        _, hidden = jax.lax.scan(step, initial_carry, (projected, starts))
+        return network.apply(params, hidden, method=ActorCriticNetwork.heads)
 
     def act_step(self, state: AgentState, carry, observations, starts, noise):
         """(carry', (A, ln π(A|S), v(S), head output)) for one step of a batch of episodes."""
@@ -389,8 +397,13 @@ class ActorCriticAgent:
 
     def advantages(self, state: AgentState, batch: Batch):
         """(A_t, G_t, weights): advantages, value targets and per-step sample weights."""
-        if batch.next_values is not None:
-            next_values = jax.lax.stop_gradient(batch.next_values)
+        if self.recurrent:
+            # v(S_{t+1}) from the carry after S_t, all T·B of them in one batched call: the
+            # same numbers the critic would give stepping on, and the true final observation
+            # of an episode cut by a time limit gets its own value.
+            next_values = jax.lax.stop_gradient(self.network.apply(
+                state.params, batch.carries, batch.next_observations,
+                method=ActorCriticNetwork.step_value))
         else:
             network = self.network
             flat = batch.next_observations.reshape((-1, *self.observation_shape))
@@ -553,30 +566,44 @@ class ActorCriticAgent:
         state = state._replace(params=params, opt_state=opt_state, updates=state.updates + 1)
         return state, metrics
 
-    def _sequence_epochs(self, whole: Minibatch, key):
-        """(epoch function, orders) for a recurrent agent: each minibatch is a random set of
-        whole environment sequences [T, B/m, ...] with their starts and initial carries, so
-        the core replays exactly the episodes (and resets) the rollout saw."""
-        minibatches, epochs = self.config.minibatches, self.config.epochs
-        envs = whole.values.shape[1]
-        time_major = whole._replace(initial_carry=())
-        carries = whole.initial_carry
+    def _sequence_epochs(self, whole: Minibatch, carries, key):
+        """(epoch function, orders) for a recurrent agent: the rollout is cut into sequences
+        of `sequence_length` steps (default: the whole rollout), each starting from the
+        carry the agent had there when acting, and each minibatch is a random set of them,
+        [L, b, ...] with their starts, so the cores replay exactly what the rollout saw."""
+        config = self.config
+        steps, envs = whole.values.shape[:2]
+        length = config.sequence_length or steps
+        chunks = steps // length
+        # The carry entering step t: the rollout's initial one at t = 0, else the one after t−1.
+        entering = jax.tree.map(lambda c0, c: jnp.concatenate([c0[None], c[:-1]]),
+                                whole.initial_carry, carries)
+
+        def cut(x):  # [T, B, ...] → [L, chunks·B, ...]
+            x = x.reshape((chunks, length, envs, *x.shape[2:]))
+            return jnp.swapaxes(x, 0, 1).reshape((length, chunks * envs, *x.shape[3:]))
+
+        sequences = jax.tree.map(cut, whole._replace(initial_carry=()))
+        starting = jax.tree.map(
+            lambda c: c.reshape((chunks, length, envs, *c.shape[2:]))[:, 0].reshape(
+                (chunks * envs, *c.shape[2:])), entering)
+        count, minibatches = chunks * envs, config.minibatches
 
         def epoch(state, order):
-            def split_time_major(x):
+            def split(x):  # [L, count, ...] → [minibatches, L, count/minibatches, ...]
                 x = x[:, order].reshape((x.shape[0], minibatches, -1, *x.shape[2:]))
                 return jnp.moveaxis(x, 1, 0)
 
-            shuffled = jax.tree.map(split_time_major, time_major)
+            shuffled = jax.tree.map(split, sequences)
             shuffled = shuffled._replace(initial_carry=jax.tree.map(
-                lambda c: c[order].reshape((minibatches, -1, *c.shape[1:])), carries))
+                lambda c: c[order].reshape((minibatches, -1, *c.shape[1:])), starting))
             return jax.lax.scan(self.gradient_step, state, shuffled)
 
         if minibatches > 1:
-            orders = jax.vmap(lambda k: jax.random.permutation(k, envs))(
-                jax.random.split(key, epochs))
+            orders = jax.vmap(lambda k: jax.random.permutation(k, count))(
+                jax.random.split(key, config.epochs))
         else:
-            orders = jnp.broadcast_to(jnp.arange(envs), (epochs, envs))
+            orders = jnp.broadcast_to(jnp.arange(count), (config.epochs, count))
         return epoch, orders
 
     def update(self, state: AgentState, batch: Batch, key):
@@ -593,7 +620,7 @@ class ActorCriticAgent:
         extra = {}
         if self.recurrent:
             whole = whole._replace(starts=batch.starts, initial_carry=batch.initial_carry)
-            epoch, orders = self._sequence_epochs(whole, key)
+            epoch, orders = self._sequence_epochs(whole, batch.carries, key)
         else:
             size = batch.rewards.size
             whole = jax.tree.map(lambda x: x.reshape((size, *x.shape[2:])), whole)

@@ -211,18 +211,86 @@ def _torso(config: NetworkConfig, observation_ndim: int) -> nn.Module:
     return CNNTorso("nature" if config.torso == "nature_cnn" else "minatar")
 
 
-def _core(config: NetworkConfig) -> nn.Module:
-    if config.core == "gru":
-        return nn.GRUCell(config.core_size)
-    return nn.OptimizedLSTMCell(config.core_size)
+class RecurrentCore(nn.Module):
+    """`count` independent GRU or LSTM cells (the actor's and the critic's) stepped as one.
+
+    GRU (Cho et al. 2014, as in PyTorch and flax): with [x_r, x_z, x_n] = W_x x + b_x and
+    [h_r, h_z, h_n] = W_h h + b_h,
+        r = σ(x_r + h_r),  z = σ(x_z + h_z),  n = tanh(x_n + r ⊙ h_n),  h' = (1 − z) ⊙ n + z ⊙ h.
+    LSTM (Hochreiter & Schmidhuber 1997): [i, f, g, o] = W_x x + b_x + W_h h,
+        c' = σ(f) ⊙ c + σ(i) ⊙ tanh(g),  h' = σ(o) ⊙ tanh(c'),  forget bias starting at 1
+        (Jozefowicz et al. 2015).
+    `project` computes every cell's W_x x + b_x, which needs no carry, so a whole sequence's
+    projections are batched matmuls; only W_h h stays inside the scan over time (the cuDNN
+    arrangement). The cells' W_h are stored stacked [count, H, gates·H], and the carries are
+    [batch, count, H] (GRU) or a pair of them (LSTM), so the elementwise gate arithmetic of
+    both cells is one set of XLA ops per step.
+    """
+
+    kind: Literal["gru", "lstm"]
+    size: int
+    count: int = 1
+
+    def setup(self):
+        gates = 3 if self.kind == "gru" else 4
+        bias = nn.initializers.zeros
+        if self.kind == "lstm":
+            def bias(key, shape, dtype=jnp.float32):
+                return jnp.zeros(shape, dtype).at[self.size:2 * self.size].set(1.0)
+        self.input_projections = [nn.Dense(gates * self.size, bias_init=bias)
+                                  for _ in range(self.count)]
+
+        def orthogonal_per_gate(key, shape, dtype=jnp.float32):
+            # An orthogonal H×H block per gate and cell, as flax's and PyTorch's cells start;
+            # one orthogonal H×(gates·H) matrix would shrink each gate's recurrence by √gates.
+            # A Python loop, not vmap: a batched QR inside pgax's lax.map over runs deadlocked
+            # jaxlib's CPU runtime (see pgax.api).
+            init = nn.initializers.orthogonal()
+            keys = iter(jax.random.split(key, self.count * gates))
+            return jnp.stack([
+                jnp.concatenate([init(next(keys), (self.size, self.size), dtype)
+                                 for _ in range(gates)], axis=-1)
+                for _ in range(self.count)])
+
+        self.hidden_kernel = self.param("hidden_kernel", orthogonal_per_gate,
+                                        (self.count, self.size, gates * self.size))
+        if self.kind == "gru":
+            self.hidden_bias = self.param("hidden_bias", nn.initializers.zeros,
+                                          (self.count, gates * self.size))
+
+    def project(self, features):
+        """[..., count, gates·H] from one feature array per cell."""
+        return jnp.stack([dense(x) for dense, x in zip(self.input_projections, features,
+                                                       strict=True)], axis=-2)
+
+    def _hidden(self, h):
+        # One GEMM per cell: XLA's CPU batched dot (an einsum over cells) and a block-diagonal
+        # GEMM both measured slower, forward and backward through a 128-step scan.
+        return jnp.stack([h[..., i, :] @ self.hidden_kernel[i] for i in range(self.count)],
+                         axis=-2)
+
+    def __call__(self, carry, projected):
+        """(carry', h'): one step from the carry and this step's projected input."""
+        if self.kind == "gru":
+            x_r, x_z, x_n = jnp.split(projected, 3, axis=-1)
+            h_r, h_z, h_n = jnp.split(self._hidden(carry) + self.hidden_bias, 3, axis=-1)
+            r = jax.nn.sigmoid(x_r + h_r)
+            z = jax.nn.sigmoid(x_z + h_z)
+            n = jnp.tanh(x_n + r * h_n)
+            h = (1.0 - z) * n + z * carry
+            return h, h
+        c, h = carry
+        i, f, g, o = jnp.split(projected + self._hidden(h), 4, axis=-1)
+        c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
+        h = jax.nn.sigmoid(o) * jnp.tanh(c)
+        return (c, h), h
 
 
 def initial_carry(config: NetworkConfig, batch: int):
-    """The zero agent state of `batch` fresh episodes: a GRU's h, or an LSTM's (c, h), for the
-    actor's core and, with separate torsos, the critic's."""
-    zeros = jnp.zeros((batch, config.core_size), jnp.float32)
-    zero = (zeros, zeros) if config.core == "lstm" else zeros
-    return {"actor": zero} if config.shared_torso else {"actor": zero, "critic": zero}
+    """The zero agent state of `batch` fresh episodes: a GRU's h, or an LSTM's (c, h),
+    [batch, cells, H] with one cell (shared torso) or two (the actor's, then the critic's)."""
+    zeros = jnp.zeros((batch, 1 if config.shared_torso else 2, config.core_size), jnp.float32)
+    return (zeros, zeros) if config.core == "lstm" else zeros
 
 
 def reset_carry(carry, starts):
@@ -264,9 +332,8 @@ class ActorCriticNetwork(nn.Module):
             self.next_observation_head = nn.Dense(self.observation_size,
                                                   kernel_init=_orthogonal(0.01))
         if self.config.recurrent:
-            self.actor_core = _core(self.config)
-            if not self.config.shared_torso:
-                self.critic_core = _core(self.config)
+            self.core = RecurrentCore(self.config.core, self.config.core_size,
+                                      1 if self.config.shared_torso else 2)
 
     def __call__(self, observations):
         actor_features = self.actor_torso(observations)
@@ -302,28 +369,34 @@ class ActorCriticNetwork(nn.Module):
                                                + self.next_observation_head(x))
         return self.policy_head(actor_features), self.value_head(critic_features), predictions
 
+    def _torsos(self):
+        return (self.actor_torso,) if self.config.shared_torso else (self.actor_torso,
+                                                                      self.critic_torso)
+
+    def project(self, observations):
+        """The cores' projected inputs W_x φ(o) + b_x [..., cells, gates·H], for any leading
+        batch/time dims."""
+        return self.core.project([torso(observations) for torso in self._torsos()])
+
+    def recur(self, carry, projected, starts):
+        """One step of the cores: (carry', hidden [..., cells, H]); rows with starts[i] begin
+        an episode, so their carry is reset to zero before this step's input is read."""
+        return self.core(reset_carry(carry, starts), projected)
+
+    def heads(self, hidden):
+        """(policy head output, v) from the cores' outputs, for any leading dims."""
+        return self.policy_head(hidden[..., 0, :]), self.value_head(hidden[..., -1, :])
+
     def step(self, carry, observations, starts):
-        """One step: (carry', (policy head output, v)). Rows with starts[i] begin an episode,
-        so their carry is reset to zero before o_t is read."""
-        carry = reset_carry(carry, starts)
-        actor_carry, actor_features = self.actor_core(carry["actor"],
-                                                      self.actor_torso(observations))
-        new = {"actor": actor_carry}
-        if self.config.shared_torso:
-            critic_features = actor_features
-        else:
-            new["critic"], critic_features = self.critic_core(
-                carry["critic"], self.critic_torso(observations))
-        return new, (self.policy_head(actor_features), self.value_head(critic_features))
+        """One time step: (carry', (policy head output, v))."""
+        carry, hidden = self.recur(carry, self.project(observations), starts)
+        return carry, self.heads(hidden)
 
     def step_value(self, carry, observations):
         """v of observations that continue the carry's episodes (no reset), e.g. the true
-        final observation of an episode cut by a time limit."""
-        if self.config.shared_torso:
-            _, features = self.actor_core(carry["actor"], self.actor_torso(observations))
-        else:
-            _, features = self.critic_core(carry["critic"], self.critic_torso(observations))
-        return self.value_head(features)
+        final observation of an episode cut by a time limit; batched over any leading dims."""
+        _, hidden = self.core(carry, self.project(observations))
+        return self.value_head(hidden[..., -1, :])
 
 
 def _half_range(spec: ActionSpec):

@@ -136,11 +136,9 @@ class CompiledRunner:
                      tally[2] + jnp.sum(done_f * ep_length))
             ep_return = jnp.where(done, 0.0, ep_return)
             ep_length = jnp.where(done, 0, ep_length)
-            # A recurrent critic values S_{t+1} from the carry after S_t, before any reset.
-            next_values = self.agent.next_values(agent_state.params, core_after, next_obs)
             transition = Batch(obs, actions, log_probs, values, train_reward, terminated,
                                truncated, next_obs, outputs,
-                               starts=starts if recurrent else None, next_values=next_values)
+                               starts=starts if recurrent else None, carries=core_after)
             return (agent_state, env_state, obs_after, ep_return, ep_length, disc_return,
                     tally, core_after, done), transition
 
