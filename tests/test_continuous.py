@@ -7,6 +7,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from gymnax.environments.classic_control.pendulum import Pendulum
 
 from pgax import agents, envs
@@ -117,8 +118,6 @@ def test_cacla_trajectory_is_unchanged_when_rewards_are_scaled():
 
 
 def test_cacla_rejects_nothing_it_can_use_and_names_a_bad_optimizer():
-    import pytest
-
     from pgax.errors import ConfigError
 
     with pytest.raises(ConfigError, match="optimizer"):
@@ -134,3 +133,33 @@ def test_cacla_reaches_the_flag_of_mountain_car_continuous():
     run = train("cacla", "MountainCarContinuous-v0", 600_000, seeds=2, progress=False,
                 evals=1, normalize_observations=True)
     assert run.eval_return_mean > 50
+
+
+@pytest.mark.parametrize("algo, std, bounds", [
+    ("ppo", "state_dependent", "tanh"),
+    ("ppo_kl", "fixed", "tanh"),
+    ("trpo", "state_independent", "tanh"),
+    ("kl_pg", "state_dependent", "clip"),
+    ("a2c", "fixed", "clip"),
+    ("reinforce", "state_independent", "tanh"),
+    ("cacla", "state_independent", "clip"),
+])
+def test_every_agent_acts_in_a_box_with_each_kind_of_sigma_and_bounds(algo, std, bounds):
+    extra = {"rollout_length": 200} if algo == "reinforce" else {"rollout_length": 16}
+    runner, _ = make_runner(algo, "Pendulum-v1", std=std, action_bounds=bounds, num_envs=4,
+                            minibatches=1 if algo in ("a2c", "reinforce", "kl_pg") else 2,
+                            initial_log_std=-0.5, **extra)
+    state = runner.init(jax.random.PRNGKey(0), 2)
+    state, metrics = jax.jit(lambda s: runner.run(s, 2))(state)
+    assert all(np.all(np.isfinite(np.asarray(v))) for k, v in metrics.items()
+               if k not in ("episode_return", "episode_length", "explained_variance"))
+    _, batch, _ = runner.rollout(state)
+    taken = env_action(runner.agent.action_spec, batch.actions)
+    assert float(jnp.max(jnp.abs(taken))) <= 2.0
+    log_std = batch.policy_outputs[..., 1]
+    if std == "fixed":
+        np.testing.assert_allclose(log_std, -0.5)
+    elif std == "state_independent":
+        assert float(jnp.std(log_std)) < 1e-6  # one σ for every state
+    else:
+        assert float(jnp.std(log_std)) > 0  # σ(s) varies with the state

@@ -251,13 +251,14 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     runs = keys.shape[0]
     eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), runs)
     sharding = run_sharding(runs)
+    over_runs = _over_runs(train_chunk, runs)
     if sharding is None:
         state = jax.jit(init)(keys, hyper)
-        step_chunk = jax.jit(jax.vmap(train_chunk), donate_argnums=0)
+        step_chunk = jax.jit(over_runs, donate_argnums=0)
     else:
         keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
         state = jax.jit(init, out_shardings=sharding)(keys, hyper)
-        step_chunk = jax.jit(jax.vmap(train_chunk), donate_argnums=0,
+        step_chunk = jax.jit(over_runs, donate_argnums=0,
                              in_shardings=(sharding, sharding), out_shardings=sharding)
     start = initial_params if initial_params is not None else reference_params
     if start is not None or reference_params is not None:
@@ -323,6 +324,23 @@ def run_sharding(runs: int):
     if count < 2:
         return None
     return NamedSharding(Mesh(np.array(devices[:count]), ("runs",)), PartitionSpec("runs"))
+
+
+def _over_runs(fn, runs: int):
+    """`fn` over a leading axis of runs: vmapped, or for a single run applied to it unbatched.
+
+    A vmapped network whose parameters differ per run multiplies by batched dot products,
+    which XLA's CPU backend runs far slower than plain ones when the matrices are small: a
+    recurrent PPO's loop over time trained at 3.8k steps/s vmapped over one run, 9.6k unbatched.
+    """
+    if runs > 1:
+        return jax.vmap(fn)
+
+    def single(*arguments):
+        outputs = fn(*jax.tree.map(lambda x: x[0], arguments))
+        return jax.tree.map(lambda x: jnp.expand_dims(x, 0), outputs)
+
+    return single
 
 
 def _check_finite(metrics: dict, steps: int) -> None:
