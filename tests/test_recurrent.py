@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pgax import agents, envs
+from pgax import agents
 from pgax.agents import ActorCriticAgent, Minibatch
 from pgax.api import make_runner, train
 from pgax.nets.networks import ActionSpec

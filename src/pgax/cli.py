@@ -132,7 +132,8 @@ class Train:
         names = ("num_envs", "rollout_length", "epochs", "minibatches", "learning_rate", "gamma",
                  "gae_lambda", "clip_eps", "entropy_coef", "value_coef", "hidden_sizes",
                  "normalize_observations", "normalize_rewards", "torso", "shared_torso", "std",
-                 "action_bounds", "core", "core_size", "sequence_length", "auxiliary", "auxiliary_coef")
+                 "action_bounds", "core", "core_size", "sequence_length", "auxiliary",
+                 "auxiliary_coef")
         return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
 
 

@@ -59,7 +59,6 @@ def make(name: str, **kwargs):
 
 
 __all__ = [
-    "MemoryChain",
     "PAYOFF",
     "REGISTRY",
     "AliasedGridworld",
@@ -70,6 +69,7 @@ __all__ = [
     "GameParams",
     "GaussianBandit",
     "GaussianBanditParams",
+    "MemoryChain",
     "RockPaperScissors",
     "ShortCorridor",
     "TabularEnvironment",
