@@ -4,7 +4,8 @@
 
 Rows (configurations in anchors/pgax_agents.py and anchors/sb3_contrib_agents.py):
 - TRPO, CartPole-v1: pgax (1 and 8 seeds vmapped) vs sb3-contrib TRPO (1 seed);
-- recurrent A2C (GRU 64) and recurrent PPO (LSTM 64), CartPole-v1: pgax against its own
+- recurrent A2C (GRU 64; separate torsos, and one shared torso and cell) and recurrent PPO
+  (LSTM 64), CartPole-v1: pgax against its own
   feed-forward run of the same size (the cost of the agent state; the target is ≤ 2×), and
   PPO-LSTM (whole 128-step rollouts as sequences, and cut into 16-step sequences that start
   from the stored carry) against sb3-contrib RecurrentPPO (and SB3's PPO, for SB3's own ratio);
@@ -42,7 +43,8 @@ def main() -> int:
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "python": platform.python_version(),
     }
-    for case in ("trpo", "a2c", "a2c_gru", "ppo", "ppo_lstm", "ppo_lstm16", "cacla"):
+    for case in ("trpo", "a2c", "a2c_gru", "a2c_shared", "a2c_gru_shared", "ppo", "ppo_lstm",
+                 "ppo_lstm16", "cacla"):
         for seeds in (1, 8):
             results[f"pgax_{case}_{seeds}"] = run(sys.executable, "pgax_agents.py", "--case",
                                                   case, "--seeds", str(seeds), "--steps",
@@ -55,11 +57,13 @@ def main() -> int:
         return results.get(key, {}).get("steps_per_s")
 
     rows = {}
-    for case in ("trpo", "a2c", "a2c_gru", "ppo", "ppo_lstm", "ppo_lstm16", "cacla"):
+    for case in ("trpo", "a2c", "a2c_gru", "a2c_shared", "a2c_gru_shared", "ppo", "ppo_lstm",
+                 "ppo_lstm16", "cacla"):
         rows[case] = {"pgax_1": sps(f"pgax_{case}_1"), "pgax_8": sps(f"pgax_{case}_8"),
                       "sb3": sps(f"sb3_{case}"),
                       "pgax_1_over_sb3": ratio(sps(f"pgax_{case}_1"), sps(f"sb3_{case}"))}
-    for rec, ff in (("a2c_gru", "a2c"), ("ppo_lstm", "ppo"), ("ppo_lstm16", "ppo")):
+    for rec, ff in (("a2c_gru", "a2c"), ("a2c_gru_shared", "a2c_shared"), ("ppo_lstm", "ppo"),
+                    ("ppo_lstm16", "ppo")):
         for seeds in (1, 8):
             rows[rec][f"feed_forward_over_recurrent_{seeds}"] = ratio(
                 sps(f"pgax_{ff}_{seeds}"), sps(f"pgax_{rec}_{seeds}"))

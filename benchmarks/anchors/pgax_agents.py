@@ -1,7 +1,8 @@
 """pgax's TRPO, recurrent A2C/PPO and CACLA: the pgax side of benchmarks/agents_throughput.py.
 
-    python benchmarks/anchors/pgax_agents.py --case trpo|a2c|a2c_gru|ppo|ppo_lstm|ppo_lstm16|cacla
-        [--seeds K] [--steps N] [--json F]
+    python benchmarks/anchors/pgax_agents.py --case CASE [--seeds K] [--steps N] [--json F]
+
+CASE: trpo, a2c, a2c_gru, a2c_shared, a2c_gru_shared, ppo, ppo_lstm, ppo_lstm16, cacla.
 
 Steps/s is the run's `steps_per_second`: training only, over all vmapped seeds, with the
 ahead-of-time compile reported apart. One greedy evaluation at the end gives the return.
@@ -27,6 +28,11 @@ CASES = {
     "a2c": ("a2c", "CartPole-v1", dict(NET, num_envs=8, rollout_length=5)),
     "a2c_gru": ("a2c", "CartPole-v1", dict(NET, num_envs=8, rollout_length=5, core="gru",
                                            core_size=64)),
+    "a2c_shared": ("a2c", "CartPole-v1", dict(NET, num_envs=8, rollout_length=5,
+                                              shared_torso=True)),
+    "a2c_gru_shared": ("a2c", "CartPole-v1", dict(NET, num_envs=8, rollout_length=5,
+                                                  shared_torso=True, core="gru",
+                                                  core_size=64)),
     "ppo": ("ppo", "CartPole-v1", dict(NET, num_envs=8, rollout_length=128, epochs=4,
                                        minibatches=4)),
     "ppo_lstm": ("ppo", "CartPole-v1", dict(NET, num_envs=8, rollout_length=128, epochs=4,
