@@ -89,6 +89,14 @@ def test_rollouts_carry_the_state_across_their_boundary_and_flag_episode_starts(
     np.testing.assert_array_equal(first.starts[0], jnp.ones(4, bool))
     np.testing.assert_array_equal(second.starts[0], done[-1])
     times = np.asarray(first.observations[:, :, 0])  # 1 − t/L
+    # v(S_{t+1}) from the stored carries is the value the critic gave S_{t+1} when acting on
+    # it, wherever the episode went on.
+    next_values = runner.agent.network.apply(state.agent.params, first.carries,
+                                             first.next_observations,
+                                             method=type(runner.agent.network).step_value)
+    going_on = ~np.asarray(done[:-1])
+    np.testing.assert_allclose(np.asarray(next_values[:-1])[going_on],
+                               np.asarray(first.values[1:])[going_on], rtol=1e-5, atol=1e-6)
     np.testing.assert_array_equal(np.asarray(first.starts), np.isclose(times, 1.0))
 
 

@@ -263,27 +263,42 @@ class RecurrentCore(nn.Module):
         return jnp.stack([dense(x) for dense, x in zip(self.input_projections, features,
                                                        strict=True)], axis=-2)
 
-    def _hidden(self, h):
-        # One GEMM per cell: XLA's CPU batched dot (an einsum over cells) and a block-diagonal
-        # GEMM both measured slower, forward and backward through a 128-step scan.
-        return jnp.stack([h[..., i, :] @ self.hidden_kernel[i] for i in range(self.count)],
-                         axis=-2)
-
-    def __call__(self, carry, projected):
-        """(carry', h'): one step from the carry and this step's projected input."""
+    def _gates(self, carry, projected, hidden):
+        """(carry', h') from the projected input W_x x + b_x and the recurrent part W_h h
+        (+ b_h), for one cell or all of them at once."""
         if self.kind == "gru":
             x_r, x_z, x_n = jnp.split(projected, 3, axis=-1)
-            h_r, h_z, h_n = jnp.split(self._hidden(carry) + self.hidden_bias, 3, axis=-1)
+            h_r, h_z, h_n = jnp.split(hidden, 3, axis=-1)
             r = jax.nn.sigmoid(x_r + h_r)
             z = jax.nn.sigmoid(x_z + h_z)
             n = jnp.tanh(x_n + r * h_n)
             h = (1.0 - z) * n + z * carry
             return h, h
-        c, h = carry
-        i, f, g, o = jnp.split(projected + self._hidden(h), 4, axis=-1)
+        c, _ = carry
+        i, f, g, o = jnp.split(projected + hidden, 4, axis=-1)
         c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
         h = jax.nn.sigmoid(o) * jnp.tanh(c)
         return (c, h), h
+
+    def _recurrent_part(self, h, cell: int):
+        hidden = h @ self.hidden_kernel[cell]
+        return hidden + self.hidden_bias[cell] if self.kind == "gru" else hidden
+
+    def __call__(self, carry, projected):
+        """(carry', h'): one step of every cell from the carry and this step's projected input.
+        One GEMM per cell: XLA's CPU batched dot (an einsum over cells) and a block-diagonal
+        GEMM both measured slower, forward and backward through a 128-step scan."""
+        h = carry if self.kind == "gru" else carry[1]
+        hidden = jnp.stack([self._recurrent_part(h[..., i, :], i) for i in range(self.count)],
+                           axis=-2)
+        return self._gates(carry, projected, hidden)
+
+    def step_cell(self, cell: int, carry, features):
+        """(carry', h') of one cell alone, from its carry [..., H] (or pair) and its
+        features: what a value of the critic's cell needs, without the actor's."""
+        h = carry if self.kind == "gru" else carry[1]
+        return self._gates(carry, self.input_projections[cell](features),
+                           self._recurrent_part(h, cell))
 
 
 def initial_carry(config: NetworkConfig, batch: int):
@@ -335,10 +350,14 @@ class ActorCriticNetwork(nn.Module):
             self.core = RecurrentCore(self.config.core, self.config.core_size,
                                       1 if self.config.shared_torso else 2)
 
-    def __call__(self, observations):
+    def _features(self, observations):
         actor_features = self.actor_torso(observations)
         critic_features = (actor_features if self.config.shared_torso
                            else self.critic_torso(observations))
+        return actor_features, critic_features
+
+    def __call__(self, observations):
+        actor_features, critic_features = self._features(observations)
         return self.policy_head(actor_features), self.value_head(critic_features)
 
     def value(self, observations):
@@ -351,9 +370,7 @@ class ActorCriticNetwork(nn.Module):
         the flattened S_{t+1} as S_t + Δ̂(φ, A_t) (Jaderberg et al. 2017, arXiv 1611.05397,
         "UNREAL"; a residual next-state model as in Chua et al. 2018, arXiv 1805.12114;
         Lecture 6, "shared torsos"). Their losses train the torso alongside L_π."""
-        actor_features = self.actor_torso(observations)
-        critic_features = (actor_features if self.config.shared_torso
-                           else self.critic_torso(observations))
+        actor_features, critic_features = self._features(observations)
         if self.action.discrete:
             action_input = jax.nn.one_hot(actions, self.action.num_actions)
         else:
@@ -395,8 +412,10 @@ class ActorCriticNetwork(nn.Module):
     def step_value(self, carry, observations):
         """v of observations that continue the carry's episodes (no reset), e.g. the true
         final observation of an episode cut by a time limit; batched over any leading dims."""
-        _, hidden = self.core(carry, self.project(observations))
-        return self.value_head(hidden[..., -1, :])
+        torso = self.actor_torso if self.config.shared_torso else self.critic_torso
+        critic_carry = jax.tree.map(lambda c: c[..., -1, :], carry)
+        _, hidden = self.core.step_cell(self.core.count - 1, critic_carry, torso(observations))
+        return self.value_head(hidden)
 
 
 def _half_range(spec: ActionSpec):
