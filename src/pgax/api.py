@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pgax import envs
+from pgax import envs, presets
 from pgax.agents import SWEEPABLE, ActorCriticAgent, ActorCriticConfig, make_config
 from pgax.errors import ConfigError, TrainingError
 from pgax.runners.compiled import CompiledRunner
@@ -67,6 +67,7 @@ class Run:
     final_state: object = dataclasses.field(repr=False, default=None)
     solved_at_s: float | None = None
     greedy_eval: bool = True
+    runner: str = "compiled"  # or "host": environments stepped in Python
 
     @property
     def runs(self) -> int:
@@ -111,6 +112,7 @@ class Run:
             "train_s": self.train_s,
             "steps_per_second": self.steps_per_second,
             "solved_at_s": self.solved_at_s,
+            "runner": self.runner,
             "config": dataclasses.asdict(self.config),
         }
 
@@ -170,26 +172,9 @@ def make_runner(algo: str, env_id, config: ActorCriticConfig | None = None, **ov
     spec = envs.action_spec(env, env_params)
     shape = envs.observation_shape(env, env_params)
     if config.action_bounds == "tanh" and not spec.discrete:
-        if not all(math.isfinite(b) for b in spec.low + spec.high):
-            raise ConfigError(
-                f"action_bounds='tanh' maps actions into a bounded box; {name}'s action space "
-                f"has bounds {spec.low}..{spec.high}; use action_bounds='clip'.")
         spec = dataclasses.replace(spec, bounds="tanh")
-    if config.torso != "mlp" and len(shape) != 3:
-        raise ConfigError(
-            f"torso is {config.torso!r}, which needs image observations [H, W, C]; {name} "
-            f"observes shape {shape}; use torso='mlp'.")
-    if config.surrogate == "cacla" and spec.discrete:
-        raise ConfigError(
-            f"{algo} moves a continuous action towards better actions; {name} has a Discrete "
-            "action space. Use it on a Box action space (Pendulum-v1, "
-            "MountainCarContinuous-v0), or ppo/a2c/reinforce for discrete actions.")
-    limit = getattr(env_params, "max_steps_in_episode", None)
-    if config.returns == "monte_carlo" and limit is not None and config.rollout_length < limit:
-        raise ConfigError(
-            f"rollout_length is {config.rollout_length} with Monte-Carlo returns, but {name}'s "
-            f"episodes last up to {limit} steps; set rollout_length >= {limit} so that every "
-            "episode can end inside a rollout.")
+    _check_agent_fits(config, algo, spec, shape, name,
+                      getattr(env_params, "max_steps_in_episode", None))
     agent = ActorCriticAgent(config, spec, shape)
     return CompiledRunner(agent, env, env_params), name
 
@@ -198,7 +183,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
           evals: int = 10, eval_episodes: int = 16, progress: bool = True,
           stop_at_return: float | None = None, config: ActorCriticConfig | None = None,
           on_eval: Callable[[int, np.ndarray], object] | None = None, greedy_eval: bool = True,
-          initial_params=None, reference_params=None, **overrides) -> Run:
+          initial_params=None, reference_params=None, preset: str | None = None,
+          vectorization: str = "serial", **overrides) -> Run:
     """Train `algo` ("ppo", "a2c", "reinforce") on `env` for `steps` environment steps per run.
 
     `seeds` independent runs (keys split from `seed`) are vmapped; `sweep={"learning_rate":
@@ -213,6 +199,13 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     `reference_params` (one run's network parameters, e.g. `run.params(0)` of an earlier
     run) is the fixed policy of `kl_reference="fixed"`; training starts from it, or from
     `initial_params` when given.
+
+    `env` may also be any Gymnasium id ("HalfCheetah-v5", "ALE/Pong-v5"), "envpool:TASK",
+    "gymnasium:ID" (Gymnasium even where gymnax has the id), or a function returning a new
+    gymnasium.Env: those run on the host runner (pgax.runners.host), seeds one after another,
+    with `vectorization` "serial", "sync" or "async". `preset` ("classic", "mujoco", "atari",
+    "minatar", or "none") picks a family's published hyper-parameters (pgax.presets); by
+    default the family is recognised from the id. `overrides` win over the preset.
     """
     started = time.perf_counter()
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
@@ -220,7 +213,17 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     for name, value in (("evals", evals), ("eval_episodes", eval_episodes)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigError(f"{name} is {value!r}; it must be an integer >= 1.")
-    runner, env_name = make_runner(algo, env, config, **overrides)
+    if config is None:
+        config = make_config(algo, **presets.overrides_for(env, algo, preset, overrides))
+    if runs_on_host(env):
+        if sweep or initial_params is not None or reference_params is not None:
+            raise ConfigError(
+                "sweep, initial_params and reference_params need the compiled runner; "
+                f"{env!r} is stepped on the host, one run at a time.")
+        return _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress,
+                           stop_at_return, config, on_eval, greedy_eval, vectorization,
+                           started)
+    runner, env_name = make_runner(algo, env, config)
     config = runner.config
     iterations = _check_steps(steps, config.steps_per_iteration)
     sweep = _check_sweep(sweep)
@@ -309,6 +312,139 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                wall_clock_s=time.perf_counter() - started, compile_s=compile_s,
                train_s=train_s, final_state=state, solved_at_s=solved_at,
                greedy_eval=greedy_eval)
+
+
+def runs_on_host(env) -> bool:
+    """Whether `env` is stepped in Python (host runner) rather than compiled."""
+    if isinstance(env, tuple):
+        return False
+    if not isinstance(env, str):
+        return True
+    if env.startswith(("envpool:", "gymnasium:")):
+        return True
+    return env not in envs.REGISTRY and env not in envs.gymnax_ids()
+
+
+def _check_agent_fits(config: ActorCriticConfig, algo: str, spec, shape, name: str,
+                      episode_limit) -> None:
+    """The checks every runner makes before building an agent for an environment."""
+    if config.action_bounds == "tanh" and not spec.discrete:
+        if not all(math.isfinite(b) for b in spec.low + spec.high):
+            raise ConfigError(
+                f"action_bounds='tanh' maps actions into a bounded box; {name}'s action space "
+                f"has bounds {spec.low}..{spec.high}; use action_bounds='clip'.")
+    if config.torso != "mlp" and len(shape) != 3:
+        raise ConfigError(
+            f"torso is {config.torso!r}, which needs image observations [H, W, C]; {name} "
+            f"observes shape {shape}; use torso='mlp'.")
+    if config.surrogate == "cacla" and spec.discrete:
+        raise ConfigError(
+            f"{algo} moves a continuous action towards better actions; {name} has a "
+            f"{'MultiDiscrete' if spec.kind == 'multi_discrete' else 'Discrete'} action space. "
+            "Use it on a Box action space (Pendulum-v1, MountainCarContinuous-v0), or "
+            "ppo/a2c/reinforce for discrete actions.")
+    if (config.returns == "monte_carlo" and episode_limit is not None
+            and config.rollout_length < episode_limit):
+        raise ConfigError(
+            f"rollout_length is {config.rollout_length} with Monte-Carlo returns, but {name}'s "
+            f"episodes last up to {episode_limit} steps; set rollout_length >= {episode_limit} "
+            "so that every episode can end inside a rollout.")
+
+
+def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, stop_at_return,
+                config, on_eval, greedy_eval, vectorization, started) -> Run:
+    """pgax.train on the host runner: each seed its own environments, one after another."""
+    from pgax.envs.host import action_spec_of, make_host
+    from pgax.runners.host import HostRunner
+
+    iterations = _check_steps(steps, config.steps_per_iteration)
+    chunk = math.ceil(iterations / min(evals, iterations))
+    chunks = math.ceil(iterations / chunk)
+    iterations = chunk * chunks
+    enable_compilation_cache()
+    per_chunk = chunk * config.steps_per_iteration
+    all_metrics, all_returns, states = [], [], []
+    compile_s = train_s = 0.0
+    solved_at = None
+    env_name = None
+    with _TrainingProgress(chunks * per_chunk * seeds, f"{algo} {env}", progress) as bar:
+        for run in range(seeds):
+            train_envs = make_host(env, config.num_envs, seed=seed * 100_003 + run * 1_009,
+                                   vectorization=vectorization)
+            eval_envs = make_host(env, eval_episodes, seed=seed * 100_003 + run * 1_009 + 500,
+                                  vectorization=vectorization)
+            env_name = train_envs.name
+            try:
+                spec = action_spec_of(train_envs.action_space, env_name)
+                if config.action_bounds == "tanh" and not spec.discrete:
+                    spec = dataclasses.replace(spec, bounds="tanh")
+                shape = train_envs.observation_shape
+                _check_agent_fits(config, algo, spec, shape, env_name,
+                                  train_envs.max_episode_steps)
+                runner = HostRunner(ActorCriticAgent(config, spec, shape), train_envs)
+                key = jax.random.fold_in(jax.random.PRNGKey(seed), run)
+                state = runner.init(key, iterations)
+                rows, returns = [], []
+                for index in range(iterations):
+                    began = time.perf_counter()
+                    data, finished = runner.rollout(state)
+                    update_key = jax.random.fold_in(state.key, index)
+                    if index == 0:
+                        compiling = time.perf_counter()
+                        runner.update(state.agent, data, update_key)  # compiles, result unused
+                        compile_s += time.perf_counter() - compiling
+                        began += time.perf_counter() - compiling
+                    state.agent, metrics = runner.update(state.agent, data, update_key)
+                    metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                    ended = [r for _, r, _ in finished]
+                    metrics["episode_return"] = float(np.mean(ended)) if ended else np.nan
+                    metrics["episode_length"] = (float(np.mean([n for _, _, n in finished]))
+                                                 if finished else np.nan)
+                    metrics["episodes"] = float(len(finished))
+                    rows.append(metrics)
+                    train_s += time.perf_counter() - began
+                    done = (index + 1) * config.steps_per_iteration
+                    if (index + 1) % chunk == 0:
+                        _check_finite({k: np.asarray([m[k] for m in rows[-chunk:]])
+                                       for k in ("policy_loss", "value_loss")}, done)
+                        rng = np.random.default_rng(seed * 7_919 + run * 31 + index)
+                        evaluated = runner.evaluate(state.agent, eval_envs, greedy=greedy_eval,
+                                                    rng=rng)
+                        returns.append(evaluated)
+                        if on_eval is not None:
+                            on_eval(done, evaluated[None])
+                    bar.update(run * chunks * per_chunk + done, 1,
+                               float(returns[-1].mean()) if returns else float("nan"),
+                               train_s)
+                    if (stop_at_return is not None and returns and (index + 1) % chunk == 0
+                            and returns[-1].mean() >= stop_at_return and seeds == 1):
+                        solved_at = time.perf_counter() - started
+                        break
+            finally:
+                train_envs.close()
+                eval_envs.close()
+            all_metrics.append(rows)
+            all_returns.append(np.stack(returns))
+            states.append(state.agent)
+    count = min(len(r) for r in all_metrics)
+    metrics = {k: np.asarray([[rows[i][k] for rows in all_metrics] for i in range(count)])
+               for k in all_metrics[0][0]}
+    evaluated = min(len(r) for r in all_returns)
+    eval_returns = np.stack([r[:evaluated] for r in all_returns], axis=1)
+    eval_steps = np.arange(1, evaluated + 1) * per_chunk
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *states)
+    return Run(algo=algo, env=env_name, config=config, seeds=seeds, sweep={},
+               steps=int(eval_steps[-1]), metrics=metrics, eval_steps=eval_steps,
+               eval_returns=eval_returns, wall_clock_s=time.perf_counter() - started,
+               compile_s=compile_s, train_s=train_s, final_state=HostRuns(stacked),
+               solved_at_s=solved_at, greedy_eval=greedy_eval, runner="host")
+
+
+@dataclasses.dataclass
+class HostRuns:
+    """The final agent states of host runs, stacked over runs (as a compiled run's are)."""
+
+    agent: object
 
 
 def run_sharding(runs: int):

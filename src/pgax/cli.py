@@ -53,8 +53,9 @@ class Solve:
 
 @dataclasses.dataclass(frozen=True)
 class Train:
-    """Train a deep agent on a JAX-native environment, the whole loop compiled, seeds vmapped.
-    Writes results.json, metrics.csv and learning_curve.png to --out and prints a table.
+    """Train a deep agent: on a JAX-native environment the whole loop is compiled and seeds are
+    vmapped; on a Gymnasium/envpool environment only its stepping runs in Python. Writes
+    results.json, metrics.csv and learning_curve.png to --out and prints a table.
     Hyper-parameters left unset take the algorithm's defaults (see docs/agents.md)."""
 
     algo: tyro.conf.Positional[Literal["ppo", "ppo_kl", "trpo", "kl_pg", "a2c", "reinforce",
@@ -65,12 +66,17 @@ class Train:
     advantage actor-critic), reinforce (Monte-Carlo returns with a learned baseline), cacla
     (continuous actor-critic learning automaton; Box actions)"""
     env: str = "CartPole-v1"
-    """environment id: a pgax environment or any gymnax id (CartPole-v1, Acrobot-v1,
-    Pendulum-v1, MountainCarContinuous-v0, Breakout-MinAtar, ...)"""
+    """environment id: a pgax or gymnax id (CartPole-v1, Pendulum-v1, Breakout-MinAtar, ...),
+    compiled end to end; or any Gymnasium id (HalfCheetah-v5 with pgax[mujoco], ALE/Pong-v5
+    with pgax[atari]), 'envpool:TASK' or 'gymnasium:ID', stepped on the host"""
+    preset: Literal["classic", "mujoco", "atari", "minatar", "none"] | None = None
+    """hyper-parameter family (docs/agents.md); default: recognised from --env"""
+    vectorization: Literal["serial", "sync", "async"] = "serial"
+    """host environments: an in-process loop, Gymnasium's SyncVectorEnv, or AsyncVectorEnv"""
     steps: int = 300_000
     """environment steps per seed"""
     seeds: int = 3
-    """independent runs, vmapped in one compiled program"""
+    """independent runs: vmapped in one compiled program, or one after another on the host"""
     seed: int = 0
     """seed of the first run's key; the same seed gives the same parameters"""
     out: Path | None = None
@@ -145,9 +151,11 @@ def run_train(config: Train) -> dict:
 
     run = train(config.algo, config.env, config.steps, config.seeds, seed=config.seed,
                 evals=config.evals, eval_episodes=config.eval_episodes,
-                greedy_eval=config.greedy_eval,
+                greedy_eval=config.greedy_eval, preset=config.preset,
+                vectorization=config.vectorization,
                 progress=config.progress, **config.overrides())
-    out = config.out if config.out is not None else Path("runs") / f"{config.algo}-{config.env}"
+    default_out = Path("runs") / f"{config.algo}-{config.env.replace('/', '-').replace(':', '-')}"
+    out = config.out if config.out is not None else default_out
     run.save(out)
     summary = run.summary()
     table = Table(title=f"{config.algo} on {run.env}: {summary['steps']:,} steps × {run.runs} runs")

@@ -66,6 +66,7 @@ from pgax.nets.networks import (
     initial_carry,
     kl_divergence,
     log_prob,
+    sample_categorical,
 )
 
 SWEEPABLE = ("learning_rate", "gamma", "gae_lambda", "entropy_coef", "value_coef")
@@ -244,6 +245,10 @@ class Batch(NamedTuple):
     starts: jax.Array | None = None
     carries: object = ()
     initial_carry: object = ()
+    # 0 where the slot holds no transition: an environment that resets on the step after an
+    # episode ends (envpool) spends that step returning its first observation. The runner
+    # marks such a step terminated, so no return crosses it, and it gets weight 0.
+    valid: jax.Array | None = None
 
 
 def complete_episode_mask(terminated, truncated):
@@ -343,6 +348,8 @@ class ActorCriticAgent:
         return self.network.apply(params, observations)
 
     def _dummy_actions(self, batch: int):
+        if self.action_spec.kind == "multi_discrete":
+            return jnp.zeros((batch, self.action_spec.parts), jnp.int32)
         if self.action_spec.discrete:
             return jnp.zeros(batch, jnp.int32)
         return jnp.zeros((batch, self.action_spec.action_dim), jnp.float32)
@@ -380,8 +387,7 @@ class ActorCriticAgent:
     def sample_actions(self, outputs, values, noise):
         """(A, ln π(A|S), v, head output) with A drawn from the head output by `noise`."""
         if self.action_spec.discrete:
-            # Gumbel-max: argmax_a(h(s, a) + g_a) is an exact draw from softmax(h) (Gumbel 1954).
-            actions = jnp.argmax(outputs + noise, axis=-1)
+            actions = sample_categorical(self.action_spec, outputs, noise)
         else:
             mean, log_std = jnp.split(outputs, 2, axis=-1)
             actions = mean + jnp.exp(log_std) * noise
@@ -419,6 +425,8 @@ class ActorCriticAgent:
             mask = complete_episode_mask(batch.terminated, batch.truncated)
         else:
             mask = jnp.ones_like(advantages)
+        if batch.valid is not None:
+            mask = mask * batch.valid.astype(jnp.float32)
         return advantages, targets, mask
 
     def minibatch_outputs(self, params, minibatch):

@@ -41,20 +41,33 @@ def _orthogonal(gain: float):
 
 @dataclasses.dataclass(frozen=True)
 class ActionSpec:
-    """What the policy must output: `num_actions` choices, or an `action_dim`-vector in a box."""
+    """What the policy must output: `num_actions` choices, an `action_dim`-vector in a box, or
+    one choice from each of `nvec` sets (MultiDiscrete: independent softmaxes, one per part)."""
 
-    kind: Literal["discrete", "continuous"]
-    num_actions: int = 0
+    kind: Literal["discrete", "continuous", "multi_discrete"]
+    num_actions: int = 0  # head outputs of a softmax policy: n, or len(nvec)·max(nvec)
     action_dim: int = 0
     low: tuple[float, ...] = ()
     high: tuple[float, ...] = ()
     # How a Gaussian sample u reaches the box: "clip" steps the environment with clip(u) and
     # scores u; "tanh" steps it with a = mid + half·tanh(u) and scores a by change of variables.
     bounds: Literal["clip", "tanh"] = "clip"
+    nvec: tuple[int, ...] = ()  # MultiDiscrete: the number of choices of each part
+
+    @staticmethod
+    def multi_discrete(nvec) -> ActionSpec:
+        nvec = tuple(int(n) for n in nvec)
+        return ActionSpec("multi_discrete", num_actions=len(nvec) * max(nvec), nvec=nvec)
 
     @property
     def discrete(self) -> bool:
-        return self.kind == "discrete"
+        """A softmax policy over finitely many actions (Discrete or MultiDiscrete)."""
+        return self.kind in ("discrete", "multi_discrete")
+
+    @property
+    def parts(self) -> int:
+        """Independent categorical parts of an action: len(nvec), else 1."""
+        return len(self.nvec) if self.kind == "multi_discrete" else 1
 
 
 class MLPTorso(nn.Module):
@@ -371,7 +384,10 @@ class ActorCriticNetwork(nn.Module):
         "UNREAL"; a residual next-state model as in Chua et al. 2018, arXiv 1805.12114;
         Lecture 6, "shared torsos"). Their losses train the torso alongside L_π."""
         actor_features, critic_features = self._features(observations)
-        if self.action.discrete:
+        if self.action.kind == "multi_discrete":
+            action_input = jax.nn.one_hot(actions, max(self.action.nvec))
+            action_input = action_input.reshape((*actions.shape[:-1], -1))
+        elif self.action.discrete:
             action_input = jax.nn.one_hot(actions, self.action.num_actions)
         else:
             action_input = actions.reshape((*actions.shape[:-1], -1))
@@ -431,6 +447,24 @@ def log_abs_det_squash(spec: ActionSpec, pre_tanh):
     return jnp.sum(jnp.log(half) + log_dtanh, axis=-1)
 
 
+def part_logits(spec: ActionSpec, outputs):
+    """A MultiDiscrete head output [..., k·m] as k softmax preferences [..., k, m] (m = max
+    nvec); the choices a part does not have get −1e9, so they carry no probability."""
+    parts, width = len(spec.nvec), max(spec.nvec)
+    valid = jnp.arange(width)[None, :] < jnp.asarray(spec.nvec)[:, None]
+    logits = outputs.reshape((*outputs.shape[:-1], parts, width))
+    return jnp.where(valid, logits, -1e9)
+
+
+def sample_categorical(spec: ActionSpec, outputs, gumbel_noise):
+    """A ~ softmax(h) by Gumbel-max, argmax_a(h(s, a) + g_a) (Gumbel 1954): an int per row,
+    or per part [..., k] for MultiDiscrete; `gumbel_noise` has the head output's shape."""
+    if spec.kind == "multi_discrete":
+        noise = gumbel_noise.reshape((*gumbel_noise.shape[:-1], spec.parts, -1))
+        return jnp.argmax(part_logits(spec, outputs) + noise, axis=-1)
+    return jnp.argmax(outputs + gumbel_noise, axis=-1)
+
+
 def log_prob(spec: ActionSpec, outputs, actions):
     """ln π(a|s) from the policy head's output.
 
@@ -440,8 +474,13 @@ def log_prob(spec: ActionSpec, outputs, actions):
     that is the whole score and the runner clips u only when stepping the environment (the
     usual PPO treatment, Schulman et al. 2017). With "tanh" the environment receives
     a = mid + half·tanh(u), and ln π(a|s) = ln N(u; μ, σ²) − Σ_i ln |da_i/du_i| (change of
-    variables; Haarnoja et al. 2018, arXiv 1801.01290, appendix C).
+    variables; Haarnoja et al. 2018, arXiv 1801.01290, appendix C). MultiDiscrete: the parts
+    are independent, so ln π(a|s) = Σ_k ln π_k(a_k|s).
     """
+    if spec.kind == "multi_discrete":
+        log_pi = jax.nn.log_softmax(part_logits(spec, outputs), axis=-1)
+        chosen = jnp.take_along_axis(log_pi, actions[..., None].astype(jnp.int32), axis=-1)
+        return jnp.sum(chosen[..., 0], axis=-1)
     if spec.discrete:
         log_pi = jax.nn.log_softmax(outputs, axis=-1)
         return jnp.take_along_axis(log_pi, actions[..., None].astype(jnp.int32), axis=-1)[..., 0]
@@ -458,7 +497,10 @@ def entropy(spec: ActionSpec, outputs):
 
     With tanh bounds this is the entropy of the Gaussian over u, which has a closed form and
     rises with σ as the squashed distribution's does; the squashed one has none (SAC
-    estimates it by samples instead)."""
+    estimates it by samples instead). MultiDiscrete: the sum of the parts' entropies."""
+    if spec.kind == "multi_discrete":
+        log_pi = jax.nn.log_softmax(part_logits(spec, outputs), axis=-1)
+        return -jnp.sum(jnp.exp(log_pi) * log_pi, axis=(-2, -1))
     if spec.discrete:
         log_pi = jax.nn.log_softmax(outputs, axis=-1)
         return -jnp.sum(jnp.exp(log_pi) * log_pi, axis=-1)
@@ -473,8 +515,13 @@ def kl_divergence(spec: ActionSpec, p_outputs, q_outputs):
     formula is exact for squashed policies too.
 
     Softmax: Σ_a p(a) (ln p(a) − ln q(a)). Diagonal Gaussians:
-    Σ_i [ ln(σ_q/σ_p) + (σ_p² + (μ_p − μ_q)²)/(2σ_q²) − ½ ].
+    Σ_i [ ln(σ_q/σ_p) + (σ_p² + (μ_p − μ_q)²)/(2σ_q²) − ½ ]. MultiDiscrete: the sum over
+    the independent parts.
     """
+    if spec.kind == "multi_discrete":
+        log_p = jax.nn.log_softmax(part_logits(spec, p_outputs), axis=-1)
+        log_q = jax.nn.log_softmax(part_logits(spec, q_outputs), axis=-1)
+        return jnp.sum(jnp.exp(log_p) * (log_p - log_q), axis=(-2, -1))
     if spec.discrete:
         log_p = jax.nn.log_softmax(p_outputs, axis=-1)
         log_q = jax.nn.log_softmax(q_outputs, axis=-1)
@@ -487,7 +534,10 @@ def kl_divergence(spec: ActionSpec, p_outputs, q_outputs):
 
 
 def greedy_action(spec: ActionSpec, outputs):
-    """argmax_a π(a|s) for a softmax policy; the mean μ(s) (before any bounds) for a Gaussian."""
+    """argmax_a π(a|s) for a softmax policy (per part for MultiDiscrete); the mean μ(s)
+    (before any bounds) for a Gaussian."""
+    if spec.kind == "multi_discrete":
+        return jnp.argmax(part_logits(spec, outputs), axis=-1)
     if spec.discrete:
         return jnp.argmax(outputs, axis=-1)
     return jnp.split(outputs, 2, axis=-1)[0]

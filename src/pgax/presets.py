@@ -1,0 +1,106 @@
+"""Published default hyper-parameters per environment family, applied by `pgax.train`.
+
+    presets.family("HalfCheetah-v5")                       # "mujoco"
+    presets.overrides_for("ALE/Pong-v5", "ppo", None, {})  # the Atari preset for PPO
+
+A family is recognised from the environment id (or named with `preset=`/`--preset`); its
+settings are applied under the user's own overrides, which always win. "none" applies nothing
+(the algorithm's own defaults, which are PPO's for CartPole).
+
+- classic (CartPole, Acrobot, MountainCar, Pendulum, LunarLander, ...): the algorithm
+  defaults, for PPO 16 envs × 128 steps, 4 epochs × 4 minibatches, Adam 2.5e-4 (Huang et al.
+  2022, arXiv 2205.09123; CleanRL ppo.py).
+- mujoco (any Gymnasium MuJoCo id: HalfCheetah, Hopper, Walker2d, Ant, Humanoid, ...): PPO
+  with 1 env × 2048 steps, 10 epochs × 32 minibatches (64 samples), Adam 3e-4 annealed,
+  γ 0.99, λ 0.95, clip 0.2, no entropy bonus, observation and reward normalisation, 64-64 tanh,
+  separate torsos (Schulman et al. 2017, arXiv 1707.06347, §6.1; CleanRL
+  ppo_continuous_action.py).
+- atari (ALE/…-v5, …NoFrameskip-v4): PPO with 8 envs × 128 steps, 4 epochs × 4 minibatches,
+  Adam 2.5e-4 annealed, clip 0.1, entropy 0.01, one Nature CNN torso under both heads
+  (Schulman et al. 2017, table 5; CleanRL ppo_atari.py).
+- minatar (…-MinAtar, gymnax): PPO with 64 envs × 128 steps, 4 epochs × 8 minibatches,
+  Adam 5e-4, the MinAtar CNN (Young & Tian 2019; PureJaxRL's and rejax's MinAtar configs).
+
+Other algorithms take the family's environment-side settings (normalisation, torso, entropy)
+and keep their own optimisation defaults, except A2C on Atari (16 envs × 5 steps, RMSprop 7e-4,
+value coefficient 0.25; Mnih et al. 2016, SB3 zoo).
+"""
+
+from __future__ import annotations
+
+from pgax.errors import ConfigError
+
+FAMILIES = ("classic", "mujoco", "atari", "minatar", "none")
+
+_MUJOCO_NAMES = ("HalfCheetah", "Hopper", "Walker2d", "Ant", "Humanoid", "HumanoidStandup",
+                 "Swimmer", "Reacher", "Pusher", "InvertedPendulum", "InvertedDoublePendulum")
+_CLASSIC_NAMES = ("CartPole", "Acrobot", "MountainCar", "MountainCarContinuous", "Pendulum",
+                  "LunarLander", "LunarLanderContinuous")
+
+# Environment-side settings: every algorithm takes these.
+_ENVIRONMENT = {
+    "classic": {},
+    "mujoco": {"normalize_observations": True, "normalize_rewards": True,
+               "entropy_coef": 0.0},
+    "atari": {"torso": "nature_cnn", "shared_torso": True},
+    "minatar": {"torso": "minatar_cnn"},
+}
+
+# Optimisation settings of one algorithm in one family.
+_ALGORITHM = {
+    ("mujoco", "ppo"): {"num_envs": 1, "rollout_length": 2048, "epochs": 10,
+                        "minibatches": 32, "learning_rate": 3e-4, "anneal_lr": True,
+                        "gamma": 0.99, "gae_lambda": 0.95, "clip_eps": 0.2,
+                        "value_coef": 0.5, "max_grad_norm": 0.5, "hidden_sizes": (64, 64),
+                        "activation": "tanh", "shared_torso": False},
+    ("atari", "ppo"): {"num_envs": 8, "rollout_length": 128, "epochs": 4, "minibatches": 4,
+                       "learning_rate": 2.5e-4, "anneal_lr": True, "gamma": 0.99,
+                       "gae_lambda": 0.95, "clip_eps": 0.1, "entropy_coef": 0.01,
+                       "value_coef": 0.5, "max_grad_norm": 0.5},
+    ("atari", "a2c"): {"num_envs": 16, "rollout_length": 5, "learning_rate": 7e-4,
+                       "entropy_coef": 0.01, "value_coef": 0.25},
+    ("minatar", "ppo"): {"num_envs": 64, "rollout_length": 128, "epochs": 4,
+                         "minibatches": 8, "learning_rate": 5e-4, "entropy_coef": 0.01},
+}
+_ALGORITHM[("mujoco", "ppo_kl")] = dict(_ALGORITHM[("mujoco", "ppo")], clip_eps=None)
+
+
+def family(env) -> str:
+    """The family of an environment id ("classic", "mujoco", "atari", "minatar"), or "none"
+    for an id it does not recognise or an environment given as an object."""
+    if not isinstance(env, str):
+        return "none"
+    name = env.split(":", 1)[1] if env.startswith(("envpool:", "gymnasium:")) else env
+    if name.startswith("ALE/") or name.endswith("NoFrameskip-v4"):
+        return "atari"
+    if name.endswith("-MinAtar"):
+        return "minatar"
+    base = name.rsplit("-v", 1)[0]
+    if base in _MUJOCO_NAMES:
+        return "mujoco"
+    if base in _CLASSIC_NAMES:
+        return "classic"
+    return "none"
+
+
+def preset(name: str, algo: str) -> dict:
+    """The settings of family `name` for `algo`."""
+    if name not in FAMILIES:
+        raise ConfigError(f"preset is {name!r}; choose one of {', '.join(FAMILIES)}.")
+    if name == "none":
+        return {}
+    return dict(_ENVIRONMENT[name], **_ALGORITHM.get((name, algo), {}))
+
+
+def overrides_for(env, algo: str, name: str | None, overrides: dict) -> dict:
+    """The preset of `name` (or of `env`'s family) with the user's `overrides` on top."""
+    chosen = preset(name if name is not None else family(env), algo)
+    # Settings for a field the algorithm's config does not have are dropped, not errors.
+    from pgax.agents import CONFIGS
+
+    if algo in CONFIGS:
+        import dataclasses
+
+        fields = {f.name for f in dataclasses.fields(CONFIGS[algo])}
+        chosen = {k: v for k, v in chosen.items() if k in fields}
+    return dict(chosen, **overrides)

@@ -1,0 +1,348 @@
+"""The host runner: the same agents on environments stepped in Python (Gymnasium, envpool, Atari).
+
+    runner = HostRunner(agent, make_host("HalfCheetah-v5", num_envs=1))
+    state = runner.init(key, total_iterations)
+    data, finished = runner.rollout(state)          # Python loop over env steps
+    state.agent, metrics = runner.update(state.agent, data, key)   # one jitted call
+    returns = runner.evaluate(state.agent, eval_envs)
+
+Only environment stepping is Python. Per step, a feed-forward MLP policy is evaluated with NumPy
+from the parameters of the rollout (`NumpyPolicy`): on XLA's CPU backend every op of a jitted
+call costs microseconds whatever its size, so a batch-1 forward pass costs 60–100 µs jitted
+against ~10 µs in NumPy, more than a MuJoCo step. Nothing the update learns from comes from
+NumPy: ln π_old(A|S), v_old(S) and π_old's head output are recomputed for the whole rollout by
+the agent's own network in the jitted update, from the same parameters, so the update is the
+compiled runner's update on the same batch. CNN and recurrent agents act through one jitted
+call per step instead (the recurrent carries it returns are stored for the update).
+
+Observation statistics are frozen while a rollout is gathered (the agent acts and is trained on
+observations normalised by the same numbers) and updated from the rollout's raw observations
+after its update; the return statistics for reward scaling are updated from the rollout's
+discounted returns before it. Both live in the agent state (`observation_stats`,
+`return_stats`), so they travel with the parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pgax.agents.actor_critic import ActorCriticAgent, AgentState, Batch
+from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
+from pgax.envs.host import ActionMap, HostVectorEnv, steps_limit
+from pgax.nets.networks import greedy_action, log_prob
+
+
+class RolloutData(NamedTuple):
+    """One host rollout, time-major [T, B, ...], raw observations as the environments gave them."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    next_observations: np.ndarray
+    discounted_returns: np.ndarray  # G_t = γ G_{t−1} + r_t per environment (reward scaling)
+    valid: np.ndarray | None = None
+    # Agents that act through JAX (CNN, recurrent) bring their acting outputs:
+    log_probs: object = None
+    values: object = None
+    policy_outputs: object = None
+    starts: np.ndarray | None = None
+    carries: object = ()
+    initial_carry: object = ()
+
+
+_NUMPY_ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
+
+
+class NumpyPolicy:
+    """π(·|s) of a feed-forward MLP actor, evaluated with NumPy for acting on the host."""
+
+    def __init__(self, agent: ActorCriticAgent, agent_state: AgentState):
+        config, self.spec = agent.config, agent.action_spec
+        params = jax.device_get(agent_state.params)["params"]
+        torso = params["actor_torso"]
+        self.layers = [(torso[f"Dense_{i}"]["kernel"], torso[f"Dense_{i}"]["bias"])
+                       for i in range(len(config.hidden_sizes))]
+        self.activation = _NUMPY_ACTIVATIONS[config.activation]
+        head = params["policy_head"]
+        self.head = (head["Dense_0"]["kernel"], head["Dense_0"]["bias"])
+        self.std_mode, self.log_std = config.std, None
+        if not self.spec.discrete:
+            if config.std == "state_dependent":
+                self.log_std = (head["Dense_1"]["kernel"], head["Dense_1"]["bias"])
+            elif config.std == "state_independent":
+                self.log_std = np.asarray(head["log_std"])
+            else:
+                self.log_std = np.float32(config.initial_log_std)
+        # σ of a fixed or state-independent Gaussian is the same for every state.
+        self.std = (np.exp(self.log_std).astype(np.float32)
+                    if not self.spec.discrete and config.std != "state_dependent" else None)
+        self.stats = None
+        if config.normalize_observations:
+            stats = jax.device_get(agent_state.observation_stats)
+            self.stats = (np.asarray(stats.mean).reshape(-1),
+                          np.sqrt(np.asarray(stats.var) + 1e-8).reshape(-1))
+
+    @staticmethod
+    def supports(agent: ActorCriticAgent) -> bool:
+        config = agent.config
+        return (config.torso == "mlp" and not config.recurrent
+                and config.activation in _NUMPY_ACTIVATIONS)
+
+    def _features(self, raw_observations: np.ndarray) -> np.ndarray:
+        x = raw_observations.reshape((raw_observations.shape[0], -1)).astype(np.float32)
+        if self.stats is not None:
+            x = np.clip((x - self.stats[0]) / self.stats[1], -10.0, 10.0)
+        for kernel, bias in self.layers:
+            x = self.activation(x @ kernel + bias)
+        return x
+
+    def outputs(self, raw_observations: np.ndarray) -> np.ndarray:
+        """The policy head's output (as ActorCriticNetwork computes it) for [B, *obs]."""
+        x = self._features(raw_observations)
+        out = x @ self.head[0] + self.head[1]
+        if self.spec.discrete:
+            return out
+        return np.concatenate([out, self._log_std(x, out.shape)], axis=-1)
+
+    def _log_std(self, features, shape):
+        if self.std_mode == "state_dependent":
+            return features @ self.log_std[0] + self.log_std[1]
+        return np.broadcast_to(self.log_std, shape)
+
+    def sample(self, raw_observations, noise) -> np.ndarray:
+        """A ~ π(·|S) from pre-drawn noise: Gumbel-max for softmax, μ + σ·ε for Gaussian."""
+        x = self._features(raw_observations)
+        out = x @ self.head[0] + self.head[1]
+        if self.spec.kind == "multi_discrete":
+            return _part_argmax(self.spec, out + noise)
+        if self.spec.discrete:
+            return np.argmax(out + noise, axis=-1)
+        if self.std is not None:
+            return out + self.std * noise
+        return out + np.exp(self._log_std(x, out.shape)) * noise
+
+    def greedy(self, raw_observations) -> np.ndarray:
+        x = self._features(raw_observations)
+        out = x @ self.head[0] + self.head[1]
+        if self.spec.kind == "multi_discrete":
+            return _part_argmax(self.spec, out)
+        if self.spec.discrete:
+            return np.argmax(out, axis=-1)
+        return out
+
+
+def _part_argmax(spec, values):
+    parts, width = spec.parts, max(spec.nvec)
+    valid = np.arange(width)[None, :] < np.asarray(spec.nvec)[:, None]
+    values = np.where(valid, values.reshape((values.shape[0], parts, width)), -np.inf)
+    return np.argmax(values, axis=-1)
+
+
+@dataclasses.dataclass
+class HostState:
+    agent: AgentState
+    observations: np.ndarray  # raw observations the agent acts on next
+    key: jax.Array
+    rng: np.random.Generator  # the action noise of the rollouts
+    carry: object = ()
+    starts: np.ndarray | None = None
+    discounted_returns: np.ndarray | None = None
+
+
+class HostRunner:
+    """Drives `envs` (a HostVectorEnv) with `agent`'s act and update; see the module docstring."""
+
+    def __init__(self, agent: ActorCriticAgent, envs: HostVectorEnv):
+        self.agent, self.envs = agent, envs
+        self.action_map = ActionMap(agent.action_spec, envs.action_space)
+        self.numpy_actor = NumpyPolicy.supports(agent)
+        self._act = jax.jit(self._act_step)
+        self._update = jax.jit(self._update_step)
+        self._compiled_update = None
+
+    @property
+    def config(self):
+        return self.agent.config
+
+    def init(self, key, total_iterations: int) -> HostState:
+        agent_key, key = jax.random.split(key)
+        agent_state = self.agent.init(agent_key, total_iterations)
+        raw = self.envs.reset()
+        if self.config.normalize_observations:
+            agent_state = agent_state._replace(observation_stats=update_running_mean_std(
+                agent_state.observation_stats, raw))
+        seed = int(jax.random.randint(jax.random.fold_in(key, 7), (), 0, 2**31 - 1))
+        envs = self.envs.num_envs
+        return HostState(agent_state, raw, key, np.random.default_rng(seed),
+                         self.agent.initial_carry(envs), np.ones(envs, bool), np.zeros(envs))
+
+    # ---- acting -------------------------------------------------------------------------
+
+    def _observe(self, agent_state: AgentState, raw):
+        if not self.config.normalize_observations:
+            return jnp.asarray(raw, jnp.float32)
+        return normalize(agent_state.observation_stats, raw)
+
+    def _act_step(self, agent_state, carry, raw, starts, noise):
+        """The jitted act of agents NumPy does not evaluate: (carry', A, ln π, v, head out)."""
+        carry, (actions, log_probs, values, outputs) = self.agent.act_step(
+            agent_state, carry, self._observe(agent_state, raw), starts, noise)
+        return carry, actions, log_probs, values, outputs
+
+    def _noise(self, rng: np.random.Generator, shape):
+        spec = self.agent.action_spec
+        if spec.discrete:
+            return rng.gumbel(size=(*shape, spec.num_actions)).astype(np.float32)
+        return rng.standard_normal((*shape, spec.action_dim), np.float32)
+
+    def _action_buffer(self, steps: int, envs: int):
+        spec = self.agent.action_spec
+        if spec.kind == "multi_discrete":
+            return np.empty((steps, envs, spec.parts), np.int32)
+        if spec.discrete:
+            return np.empty((steps, envs), np.int32)
+        return np.empty((steps, envs, spec.action_dim), np.float32)
+
+    def rollout(self, state: HostState):
+        """`rollout_length` steps of every environment; returns (RolloutData, finished
+        episodes [(env, return, length)]) and advances `state` in place."""
+        config, envs = self.config, self.envs
+        steps, count = config.rollout_length, envs.num_envs
+        shape, dtype = (steps, count, *envs.observation_shape), envs.observation_dtype
+        observations, next_observations = np.empty(shape, dtype), np.empty(shape, dtype)
+        actions = self._action_buffer(steps, count)
+        rewards = np.empty((steps, count), np.float32)
+        terminated = np.empty((steps, count), bool)
+        truncated = np.empty((steps, count), bool)
+        discounted = np.empty((steps, count), np.float32)
+        valid = None
+        noise = self._noise(state.rng, (steps, count))
+        recurrent = self.agent.recurrent
+        starts_buffer = np.empty((steps, count), bool) if recurrent else None
+        policy = NumpyPolicy(self.agent, state.agent) if self.numpy_actor else None
+        acted, initial_carry = [], state.carry
+        gamma = float(config.gamma)
+        raw, carry, starts, disc = state.observations, state.carry, state.starts, \
+            state.discounted_returns
+        finished = []
+        for t in range(steps):
+            observations[t] = raw
+            if policy is not None:
+                action = policy.sample(raw, noise[t])
+            else:
+                carry, action, *outputs = self._act(state.agent, carry, raw, starts, noise[t])
+                acted.append((outputs, carry))
+                action = np.asarray(action)
+            if recurrent:
+                starts_buffer[t] = starts
+            actions[t] = action
+            step = envs.step(self.action_map(action))
+            next_observations[t] = step.next_observations
+            rewards[t], terminated[t], truncated[t] = step.rewards, step.terminated, \
+                step.truncated
+            if step.valid is not None:
+                if valid is None:
+                    valid = np.ones((steps, count), bool)
+                valid[t] = step.valid
+            disc = gamma * disc + step.rewards
+            discounted[t] = disc
+            done = step.terminated | step.truncated
+            disc = np.where(done, 0.0, disc)
+            finished.extend(step.finished)
+            raw, starts = step.observations, done
+        state.observations, state.carry, state.starts, state.discounted_returns = \
+            raw, carry, starts, disc
+        data = RolloutData(observations, actions, rewards, terminated, truncated,
+                           next_observations, discounted, valid)
+        if acted:
+            outputs = [o for o, _ in acted]
+            log_probs, values, heads = (jnp.stack([o[i] for o in outputs]) for i in range(3))
+            data = data._replace(log_probs=log_probs, values=values, policy_outputs=heads)
+            if recurrent:
+                carries = jax.tree.map(lambda *c: jnp.stack(c), *[c for _, c in acted])
+                data = data._replace(starts=starts_buffer, carries=carries,
+                                     initial_carry=initial_carry)
+        return data, finished
+
+    # ---- the update ---------------------------------------------------------------------
+
+    def batch(self, agent_state: AgentState, data: RolloutData):
+        """(agent state with updated return statistics, the agent's Batch) of a rollout."""
+        agent, config = self.agent, self.config
+        observations = self._observe(agent_state, data.observations)
+        next_observations = self._observe(agent_state, data.next_observations)
+        actions = jnp.asarray(data.actions)
+        if data.log_probs is None:
+            # π_old and v_old of the parameters that acted, for the whole rollout at once.
+            lead = data.rewards.shape
+            flat = observations.reshape((-1, *agent.observation_shape))
+            outputs, values = agent.policy_outputs(agent_state.params, flat)
+            outputs = outputs.reshape((*lead, -1))
+            values = values.reshape(lead)
+            log_probs = log_prob(agent.action_spec, outputs, actions)
+        else:
+            outputs, values, log_probs = data.policy_outputs, data.values, data.log_probs
+        rewards = jnp.asarray(data.rewards)
+        if config.normalize_rewards:
+            stats = update_running_mean_std(agent_state.return_stats, data.discounted_returns)
+            agent_state = agent_state._replace(return_stats=stats)
+            rewards = scale_reward(stats, rewards)
+        batch = Batch(observations, actions, log_probs, values, rewards,
+                      jnp.asarray(data.terminated), jnp.asarray(data.truncated),
+                      next_observations, outputs, starts=data.starts, carries=data.carries,
+                      initial_carry=data.initial_carry, valid=data.valid)
+        return agent_state, batch
+
+    def _update_step(self, agent_state: AgentState, data: RolloutData, key):
+        agent_state, batch = self.batch(agent_state, data)
+        agent_state, metrics = self.agent.update(agent_state, batch, key)
+        if self.config.normalize_observations:
+            agent_state = agent_state._replace(observation_stats=update_running_mean_std(
+                agent_state.observation_stats, data.observations))
+        return agent_state, metrics
+
+    def update(self, agent_state: AgentState, data: RolloutData, key):
+        """The agent's update on one rollout, jitted (compiled once, on the first call)."""
+        if self._compiled_update is None:
+            self._compiled_update = self._update.lower(agent_state, data, key).compile()
+        return self._compiled_update(agent_state, data, key)
+
+    # ---- evaluation ---------------------------------------------------------------------
+
+    def evaluate(self, agent_state: AgentState, envs: HostVectorEnv, greedy: bool = True,
+                 rng: np.random.Generator | None = None, max_steps: int | None = None):
+        """The undiscounted return of one episode in each of `envs` (acting greedily by
+        default); an episode still running after `max_steps` counts what it has earned."""
+        rng = rng if rng is not None else np.random.default_rng(0)
+        max_steps = max_steps or steps_limit(envs)
+        count = envs.num_envs
+        raw = envs.reset()
+        returns = np.full(count, np.nan)
+        running = np.zeros(count)
+        policy = NumpyPolicy(self.agent, agent_state) if self.numpy_actor else None
+        carry, starts = self.agent.initial_carry(count), np.ones(count, bool)
+        spec = self.agent.action_spec
+        for _ in range(max_steps):
+            if policy is not None:
+                action = (policy.greedy(raw) if greedy
+                          else policy.sample(raw, self._noise(rng, (count,))))
+            else:
+                carry, action, _, _, outputs = self._act(agent_state, carry, raw, starts,
+                                                         self._noise(rng, (count,)))
+                action = np.asarray(greedy_action(spec, outputs) if greedy else action)
+            step = envs.step(self.action_map(action))
+            running += np.where(np.isnan(returns), step.rewards, 0.0)
+            for index, value, _ in step.finished:
+                if np.isnan(returns[index]):
+                    returns[index] = value
+            if not np.isnan(returns).any():
+                break
+            raw, starts = step.observations, step.terminated | step.truncated
+        return np.where(np.isnan(returns), running, returns)

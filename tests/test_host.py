@@ -1,0 +1,351 @@
+"""The host runner: Gymnasium (serial, sync, async), envpool, MuJoCo and Atari environments."""
+
+import subprocess
+import sys
+import textwrap
+
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pgax import train
+from pgax.agents import ActorCriticAgent, make_config
+from pgax.api import make_runner
+from pgax.envs.host import ActionMap, action_spec_of, make_host
+from pgax.errors import ConfigError
+from pgax.nets.networks import ActionSpec, entropy, kl_divergence, log_prob
+from pgax.runners.host import HostRunner, NumpyPolicy, RolloutData
+
+
+class ConstantReward(gym.Env):
+    """One state, reward 1 every step, never terminal; a TimeLimit of 8 steps cuts it."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.ones(1, np.float32), {}
+
+    def step(self, action):
+        return np.ones(1, np.float32), 1.0, False, False, {}
+
+
+def constant_reward_with_time_limit():
+    return gym.wrappers.TimeLimit(ConstantReward(), max_episode_steps=8)
+
+
+class PatternBandit(gym.Env):
+    """A Dict observation and a MultiDiscrete([3, 2]) action; reward 1 only for (2, 1)."""
+
+    observation_space = gym.spaces.Dict({"cue": gym.spaces.Box(-1.0, 1.0, (2,), np.float32),
+                                         "colour": gym.spaces.Discrete(3)})
+    action_space = gym.spaces.MultiDiscrete([3, 2])
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        return {"cue": np.zeros(2, np.float32), "colour": 1}, {}
+
+    def step(self, action):
+        reward = float(action[0] == 2 and action[1] == 1)
+        return {"cue": np.zeros(2, np.float32), "colour": 1}, reward, True, False, {}
+
+
+def test_host_ppo_solves_gymnasium_cartpole_like_the_compiled_runner():
+    # The compiled runner's test asks 475 of PPO with its defaults (test_agents.py).
+    run = train("ppo", "gymnasium:CartPole-v1", 300_000, seeds=2, evals=2, eval_episodes=8,
+                progress=False)
+    assert run.runner == "host"
+    assert run.eval_return_mean >= 475
+    assert np.nanmean(run.metrics["episode_return"][-3:]) >= 300
+
+
+def test_host_and_compiled_runner_make_the_same_update_from_the_same_rollout():
+    compiled, _ = make_runner("ppo", "CartPole-v1", num_envs=4, rollout_length=32)
+    state = compiled.init(jax.random.PRNGKey(3), 10)
+    _, batch, _ = jax.jit(compiled.rollout)(state)
+    key = jax.random.PRNGKey(11)
+    expected, expected_metrics = jax.jit(compiled.agent.update)(state.agent, batch, key)
+
+    host = HostRunner(compiled.agent, make_host("gymnasium:CartPole-v1", 4))
+    data = RolloutData(np.asarray(batch.observations), np.asarray(batch.actions),
+                       np.asarray(batch.rewards), np.asarray(batch.terminated),
+                       np.asarray(batch.truncated), np.asarray(batch.next_observations),
+                       np.zeros(batch.rewards.shape, np.float32))
+    updated, metrics = host.update(state.agent, data, key)
+    for got, want in zip(jax.tree.leaves(updated.params), jax.tree.leaves(expected.params),
+                         strict=True):
+        np.testing.assert_allclose(got, want, atol=2e-5)
+    assert float(metrics["policy_loss"]) == pytest.approx(
+        float(expected_metrics["policy_loss"]), abs=1e-5)
+    # The update really moved the parameters: the comparison is not of two copies of θ_old.
+    moved = max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(
+        jax.tree.leaves(updated.params), jax.tree.leaves(state.agent.params), strict=True))
+    assert moved > 1e-4
+
+
+def test_truncation_through_a_gymnasium_time_limit_bootstraps():
+    # Stable-Baselines3's infinite-horizon test through a real gymnasium TimeLimit: the
+    # critic must learn 1/(1 − γ) = 50, not the ≈ 4.4 of treating the cut as terminal.
+    gamma = 0.98
+    run = train("a2c", constant_reward_with_time_limit, 4 * 16 * 3000, seeds=1, evals=1,
+                eval_episodes=1, progress=False, gamma=gamma, num_envs=4, rollout_length=16,
+                learning_rate=3e-3, hidden_sizes=(16,))
+    agent = ActorCriticAgent(run.config, ActionSpec("discrete", num_actions=2), (1,))
+    network = agent.network
+    value = float(network.apply(run.params(0), jnp.ones((1, 1)), method=network.value)[0])
+    assert value == pytest.approx(1.0 / (1.0 - gamma), rel=0.1)
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_gymnasium_vector_envs_give_the_serial_loop_steps(mode):
+    serial = make_host("gymnasium:CartPole-v1", 3, seed=5, vectorization="serial")
+    other = make_host("gymnasium:CartPole-v1", 3, seed=5, vectorization=mode)
+    try:
+        np.testing.assert_array_equal(serial.reset(), other.reset())
+        rng = np.random.default_rng(0)
+        ended = 0
+        for _ in range(80):
+            actions = rng.integers(0, 2, 3)
+            a, b = serial.step(actions), other.step(actions)
+            for field in ("observations", "next_observations", "rewards", "terminated",
+                          "truncated"):
+                np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+            assert a.finished == b.finished
+            ended += len(a.finished)
+            done = a.terminated | a.truncated
+            # Where an episode ended, the agent continues from a fresh start, while the
+            # transition keeps the true final observation.
+            if done.any():
+                assert np.all(np.abs(a.observations[done]) <= 0.05)
+                assert not np.array_equal(a.observations[done], a.next_observations[done])
+        assert ended >= 3
+    finally:
+        serial.close()
+        other.close()
+
+
+def test_multidiscrete_distribution_matches_independent_parts():
+    spec = ActionSpec.multi_discrete([3, 2])
+    rng = np.random.default_rng(0)
+    outputs = jnp.asarray(rng.normal(size=(5, spec.num_actions)), jnp.float32)
+    others = jnp.asarray(rng.normal(size=(5, spec.num_actions)), jnp.float32)
+    actions = jnp.asarray(np.stack([rng.integers(0, 3, 5), rng.integers(0, 2, 5)], -1))
+
+    def parts(out):
+        out = np.asarray(out).reshape(5, 2, 3)
+        first = np.exp(out[:, 0]) / np.exp(out[:, 0]).sum(-1, keepdims=True)
+        second = np.exp(out[:, 1, :2]) / np.exp(out[:, 1, :2]).sum(-1, keepdims=True)
+        return first, second
+
+    p1, p2 = parts(outputs)
+    q1, q2 = parts(others)
+    rows = np.arange(5)
+    want_log_prob = np.log(p1[rows, actions[:, 0]]) + np.log(p2[rows, actions[:, 1]])
+    np.testing.assert_allclose(log_prob(spec, outputs, actions), want_log_prob, rtol=1e-5)
+    want_entropy = -(p1 * np.log(p1)).sum(-1) - (p2 * np.log(p2)).sum(-1)
+    np.testing.assert_allclose(entropy(spec, outputs), want_entropy, rtol=1e-5)
+    want_kl = (p1 * np.log(p1 / q1)).sum(-1) + (p2 * np.log(p2 / q2)).sum(-1)
+    np.testing.assert_allclose(kl_divergence(spec, outputs, others), want_kl, rtol=1e-4,
+                               atol=1e-6)
+
+
+def test_ppo_learns_a_multidiscrete_action_from_a_dict_observation():
+    envs = make_host(PatternBandit, 2)
+    assert envs.observation_shape == (5,)  # the Box's 2 numbers and a one-hot of 3
+    assert action_spec_of(envs.action_space).nvec == (3, 2)
+    run = train("ppo", PatternBandit, 8 * 16 * 40, seeds=1, evals=1, eval_episodes=4,
+                progress=False, num_envs=8, rollout_length=16, learning_rate=3e-3)
+    # A uniform policy earns 1/6.
+    assert run.eval_return_mean == 1.0
+    assert np.nanmean(run.metrics["episode_return"][-5:]) >= 0.8
+
+
+@pytest.mark.parametrize("std", ["fixed", "state_independent", "state_dependent"])
+@pytest.mark.parametrize("discrete", [False, True])
+def test_numpy_policy_gives_the_network_outputs(std, discrete):
+    spec = (ActionSpec("discrete", num_actions=4) if discrete else
+            ActionSpec("continuous", action_dim=2, low=(-1.0, -1.0), high=(1.0, 1.0)))
+    config = make_config("ppo", std=std, normalize_observations=True, activation="relu",
+                         hidden_sizes=(32, 16))
+    agent = ActorCriticAgent(config, spec, (3,))
+    state = agent.init(jax.random.PRNGKey(1), 10)
+    params = jax.tree.map(lambda x: x + 0.1 * jax.random.normal(jax.random.PRNGKey(2), x.shape),
+                          state.params)  # move every head away from its near-zero start
+    stats = state.observation_stats._replace(mean=jnp.array([0.5, -1.0, 2.0]),
+                                             var=jnp.array([4.0, 0.25, 1.0]))
+    state = state._replace(params=params, observation_stats=stats)
+    raw = np.random.default_rng(3).normal(size=(7, 3)).astype(np.float32) * 3
+    from pgax.core.normalization import normalize
+
+    want, _ = agent.policy_outputs(params, normalize(stats, raw))
+    policy = NumpyPolicy(agent, state)
+    np.testing.assert_allclose(policy.outputs(raw), want, atol=1e-5)
+    noise = np.random.default_rng(4).normal(size=(7, spec.num_actions or 2)).astype(np.float32)
+    sampled = policy.sample(raw, noise)
+    if discrete:
+        np.testing.assert_array_equal(sampled, np.argmax(np.asarray(want) + noise, -1))
+    else:
+        mean, log_std = np.split(np.asarray(want), 2, -1)
+        np.testing.assert_allclose(sampled, mean + np.exp(log_std) * noise, atol=1e-5)
+
+
+def test_action_map_clips_squashes_and_shifts():
+    box = gym.spaces.Box(np.array([-2.0, 0.0]), np.array([2.0, 1.0]))
+    spec = action_spec_of(box)
+    u = np.array([[3.0, -1.0], [0.0, 0.5]], np.float32)
+    np.testing.assert_allclose(ActionMap(spec, box)(u), [[2.0, 0.0], [0.0, 0.5]])
+    squash = ActionMap(ActionSpec(**{**spec.__dict__, "bounds": "tanh"}), box)
+    np.testing.assert_allclose(squash(u), [[2 * np.tanh(3.0), 0.5 + 0.5 * np.tanh(-1.0)],
+                                           [0.0, 0.5 + 0.5 * np.tanh(0.5)]], rtol=1e-6)
+    shifted = gym.spaces.Discrete(3, start=-1)
+    np.testing.assert_array_equal(ActionMap(action_spec_of(shifted), shifted)(np.array([0, 2])),
+                                  [-1, 1])
+
+
+def test_normalisation_statistics_live_in_the_agent_state():
+    run = train("ppo", "gymnasium:Pendulum-v1", 2 * 64 * 3, seeds=1, evals=1,
+                eval_episodes=1, progress=False, num_envs=2, rollout_length=64,
+                normalize_observations=True, normalize_rewards=True)
+    stats = run.final_state.agent.observation_stats
+    # The first observations, then every observation of the three rollouts.
+    assert float(stats.count[0]) == pytest.approx(2 + 2 * 64 * 3, abs=1e-3)
+    assert 0.1 < float(jnp.min(stats.var[0])) and float(jnp.max(jnp.abs(stats.mean[0]))) < 8
+    assert float(run.final_state.agent.return_stats.count[0]) == pytest.approx(
+        2 * 64 * 3, abs=1e-3)
+
+
+def test_host_errors_name_the_problem():
+    with pytest.raises(ConfigError, match="not known"):
+        train("ppo", "NoSuchEnvironment-v3", 10_000, progress=False)
+    with pytest.raises(ConfigError, match="Discrete action space"):
+        train("cacla", "gymnasium:CartPole-v1", 10_000, progress=False)
+
+    class TupleActions(ConstantReward):
+        action_space = gym.spaces.Tuple((gym.spaces.Discrete(2), gym.spaces.Discrete(2)))
+
+    with pytest.raises(ConfigError, match="Tuple action space"):
+        train("ppo", TupleActions, 10_000, progress=False)
+    with pytest.raises(ConfigError, match="needs image observations"):
+        train("ppo", "gymnasium:CartPole-v1", 10_000, torso="nature_cnn", progress=False)
+    with pytest.raises(ConfigError, match="vectorization"):
+        train("ppo", "gymnasium:CartPole-v1", 10_000, vectorization="threads",
+              progress=False)
+    with pytest.raises(ConfigError, match="compiled runner"):
+        train("ppo", "gymnasium:CartPole-v1", 10_000, sweep={"learning_rate": [1e-3]},
+              progress=False)
+
+
+@pytest.mark.parametrize("module,env,extra", [
+    ("mujoco", "gymnasium:HalfCheetah-v5", "pgax[mujoco]"),
+    ("ale_py", "ALE/Pong-v5", "pgax[atari]"),
+])
+def test_a_missing_extra_says_which_to_install(module, env, extra):
+    script = textwrap.dedent(f"""
+        import sys
+        sys.modules[{module!r}] = None  # as if the package were not installed
+        from pgax.cli import main
+        sys.exit(main(["train", "ppo", "--env", {env!r}, "--steps", "4096", "--no-progress"]))
+    """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            timeout=300)
+    assert result.returncode == 2
+    assert extra in result.stderr and "Traceback" not in result.stderr
+
+
+def test_mujoco_ppo_smoke_run_uses_the_preset_and_stays_in_bounds(tmp_path):
+    from pgax.cli import main
+
+    status = main(["train", "ppo", "--env", "gymnasium:HalfCheetah-v5", "--steps", "4096",
+                   "--seeds", "1", "--evals", "1", "--eval-episodes", "1", "--no-progress",
+                   "--out", str(tmp_path)])
+    assert status == 0
+    import json
+
+    summary = json.loads((tmp_path / "results.json").read_text())
+    assert summary["runner"] == "host"
+    config = summary["config"]
+    assert (config["rollout_length"], config["minibatches"], config["epochs"]) == (2048, 32, 10)
+    assert config["normalize_observations"] and config["normalize_rewards"]
+    assert np.isfinite(summary["eval_return_mean"])
+    envs = make_host("gymnasium:HalfCheetah-v5", 1)
+    envs.reset()
+    spec = action_spec_of(envs.action_space)
+    actions = ActionMap(spec, envs.action_space)(np.full((1, 6), 5.0, np.float32))
+    assert np.all(actions <= 1.0) and envs.step(actions).rewards.shape == (1,)
+
+
+def test_envpool_next_step_resets_become_invalid_steps():
+    pytest.importorskip("envpool")
+    envs = make_host("envpool:CartPole-v1", 2, seed=0)
+    envs.reset()
+    seen_invalid = False
+    previous_done = np.zeros(2, bool)
+    for _ in range(60):
+        step = envs.step(np.ones(2, np.int64))
+        # The step after an episode's end only resets: no reward, no weight, no return across.
+        np.testing.assert_array_equal(step.valid, ~previous_done)
+        assert np.all(step.rewards[~step.valid] == 0) and np.all(step.terminated[~step.valid])
+        seen_invalid |= bool((~step.valid).any())
+        previous_done = (step.terminated | step.truncated) & step.valid
+    assert seen_invalid
+    run = train("ppo", "envpool:CartPole-v1", 4 * 64 * 4, seeds=1, evals=1, eval_episodes=2,
+                progress=False, num_envs=4, rollout_length=64)
+    assert np.isfinite(run.metrics["policy_loss"]).all()
+
+
+def test_invalid_steps_get_no_weight():
+    agent = ActorCriticAgent(make_config("a2c"), ActionSpec("discrete", num_actions=2), (1,))
+    state = agent.init(jax.random.PRNGKey(0), 1)
+    from pgax.agents import Batch
+
+    shape = (4, 2)
+    zeros = jnp.zeros(shape)
+    batch = Batch(jnp.ones((*shape, 1)), jnp.zeros(shape, jnp.int32), zeros, zeros,
+                  jnp.ones(shape), jnp.zeros(shape, bool), jnp.zeros(shape, bool),
+                  jnp.ones((*shape, 1)), jnp.zeros((*shape, 2)),
+                  valid=jnp.array([[1, 1], [0, 1], [1, 1], [1, 0]], bool))
+    _, _, weights = agent.advantages(state, batch)
+    np.testing.assert_array_equal(weights, [[1, 1], [0, 1], [1, 1], [1, 0]])
+
+
+def test_atari_preprocessing_shapes_clipping_and_episodic_life():
+    pytest.importorskip("ale_py")
+    from pgax.envs.atari import make_atari
+    from pgax.envs.host import _register_atari
+
+    _register_atari()
+    env = make_atari("ALE/Breakout-v5")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (84, 84, 4) and obs.dtype == np.uint8
+    assert env.observation_space.shape == (84, 84, 4)
+    lives = env.unwrapped.ale.lives()
+    rng = np.random.default_rng(0)
+    for _ in range(3000):
+        obs, reward, terminated, _, info = env.step(int(rng.integers(4)))
+        assert reward in (-1.0, 0.0, 1.0)
+        if terminated:
+            break
+    # The first lost life ends the learner's episode, not the game: reset continues it.
+    assert terminated and info.get("game_over") is False
+    env.reset()
+    assert env.unwrapped.ale.lives() == lives - 1
+    # The frames are a moving stack: each step's newest frame moves one place back.
+    obs, _ = env.reset()
+    assert all(np.array_equal(obs[..., 0], obs[..., k]) for k in range(4))
+    for _ in range(20):
+        following, *_ = env.step(int(rng.integers(4)))
+        np.testing.assert_array_equal(following[..., :-1], obs[..., 1:])
+        obs = following
+    env.close()
+
+
+def test_atari_host_run_with_the_nature_cnn():
+    pytest.importorskip("ale_py")
+    run = train("ppo", "ALE/Pong-v5", 2 * 32, seeds=1, evals=1, eval_episodes=1,
+                progress=False, num_envs=2, rollout_length=32, minibatches=2, epochs=1)
+    assert run.config.torso == "nature_cnn" and run.config.clip_eps == 0.1
+    # A whole game of Pong (21 points to one side), not a clipped per-life sum.
+    assert -21 <= run.eval_return_mean <= 21 and np.isfinite(run.metrics["value_loss"]).all()
