@@ -349,3 +349,28 @@ def test_atari_host_run_with_the_nature_cnn():
     assert run.config.torso == "nature_cnn" and run.config.clip_eps == 0.1
     # A whole game of Pong (21 points to one side), not a clipped per-life sum.
     assert -21 <= run.eval_return_mean <= 21 and np.isfinite(run.metrics["value_loss"]).all()
+
+
+def test_unrolled_update_equals_the_looped_one():
+    compiled, _ = make_runner("ppo", "CartPole-v1", num_envs=4, rollout_length=16, epochs=2,
+                              minibatches=2)
+    state = compiled.init(jax.random.PRNGKey(0), 10)
+    _, batch, _ = jax.jit(compiled.rollout)(state)
+    update = jax.jit(compiled.agent.update, static_argnums=3)
+    looped, _ = update(state.agent, batch, jax.random.PRNGKey(1), False)
+    unrolled, _ = update(state.agent, batch, jax.random.PRNGKey(1), True)
+    for a, b in zip(jax.tree.leaves(looped.params), jax.tree.leaves(unrolled.params),
+                    strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    from pgax.api import Run
+
+    returns = np.array([[[1.0, 2.0, 3.0, 100.0], [-50.0, 4.0, 5.0, 6.0]]])  # [evals, runs, eps]
+    run = Run(algo="ppo", env="x", config=make_config("ppo"), seeds=2, sweep={}, steps=1,
+              metrics={}, eval_steps=np.array([1]), eval_returns=returns, wall_clock_s=0.0,
+              compile_s=0.0, train_s=0.0)
+    assert run.eval_return_iqm == pytest.approx(np.mean([2.0, 3.0, 4.0, 5.0]))
+    assert run.summary()["eval_episode_returns"] == [[1.0, 2.0, 3.0, 100.0],
+                                                     [-50.0, 4.0, 5.0, 6.0]]

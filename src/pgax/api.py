@@ -92,6 +92,14 @@ class Run:
         return float(np.mean(self.eval_return_per_seed))
 
     @property
+    def eval_return_iqm(self) -> float:
+        """Interquartile mean of the last evaluation's episode returns over all runs: the
+        mean of the middle 50 % (Agarwal et al. 2021, arXiv 2108.13264)."""
+        values = np.sort(self.eval_returns[-1].ravel())
+        cut = len(values) // 4
+        return float(np.mean(values[cut:len(values) - cut]))
+
+    @property
     def eval_return_std(self) -> float:
         return float(np.std(self.eval_return_per_seed))
 
@@ -103,6 +111,8 @@ class Run:
             "seeds": self.seeds,
             "sweep": self.sweep,
             "eval_return_per_seed": self.eval_return_per_seed,
+            "eval_episode_returns": [[float(x) for x in run] for run in self.eval_returns[-1]],
+            "eval_return_iqm": self.eval_return_iqm,
             "eval_return_mean": self.eval_return_mean,
             "eval_return_std": self.eval_return_std,
             "eval_episodes": int(self.eval_returns.shape[-1]),

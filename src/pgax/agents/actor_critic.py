@@ -574,7 +574,7 @@ class ActorCriticAgent:
         state = state._replace(params=params, opt_state=opt_state, updates=state.updates + 1)
         return state, metrics
 
-    def _sequence_epochs(self, whole: Minibatch, carries, key):
+    def _sequence_epochs(self, whole: Minibatch, carries, key, unroll: bool = False):
         """(epoch function, orders) for a recurrent agent: the rollout is cut into sequences
         of `sequence_length` steps (default: the whole rollout), each starting from the
         carry the agent had there when acting, and each minibatch is a random set of them,
@@ -605,7 +605,7 @@ class ActorCriticAgent:
             shuffled = jax.tree.map(split, sequences)
             shuffled = shuffled._replace(initial_carry=jax.tree.map(
                 lambda c: c[order].reshape((minibatches, -1, *c.shape[1:])), starting))
-            return jax.lax.scan(self.gradient_step, state, shuffled)
+            return jax.lax.scan(self.gradient_step, state, shuffled, unroll=unroll)
 
         if minibatches > 1:
             orders = jax.vmap(lambda k: jax.random.permutation(k, count))(
@@ -614,8 +614,15 @@ class ActorCriticAgent:
             orders = jnp.broadcast_to(jnp.arange(count), (config.epochs, count))
         return epoch, orders
 
-    def update(self, state: AgentState, batch: Batch, key):
-        """`epochs` × `minibatches` gradient steps on one rollout; returns (state, metrics)."""
+    def update(self, state: AgentState, batch: Batch, key, unroll: bool = False):
+        """`epochs` × `minibatches` gradient steps on one rollout; returns (state, metrics).
+
+        `unroll=True` writes the epochs and minibatches out as straight-line code instead of
+        two nested loops. A caller that does not itself loop around the update (the host
+        runner) should do so for convolutional torsos: XLA's CPU backend computes a
+        convolution's gradient inside a while loop about 15× slower than outside one (a
+        Nature CNN's gradient on 256 frames: 8.9 s in a scan, 0.6 s alone, 0.34 s unrolled).
+        """
         advantages, targets, weights = self.advantages(state, batch)
         if self.config.surrogate == "cacla":
             advantages, state = self.cacla_gate(state, advantages)
@@ -628,7 +635,7 @@ class ActorCriticAgent:
         extra = {}
         if self.recurrent:
             whole = whole._replace(starts=batch.starts, initial_carry=batch.initial_carry)
-            epoch, orders = self._sequence_epochs(whole, batch.carries, key)
+            epoch, orders = self._sequence_epochs(whole, batch.carries, key, unroll)
         else:
             size = batch.rewards.size
             whole = jax.tree.map(lambda x: x.reshape((size, *x.shape[2:])), whole)
@@ -646,13 +653,13 @@ class ActorCriticAgent:
             def epoch(state, order):
                 shuffled = jax.tree.map(
                     lambda x: x[order].reshape((minibatches, -1, *x.shape[1:])), whole)
-                return jax.lax.scan(self.gradient_step, state, shuffled)
+                return jax.lax.scan(self.gradient_step, state, shuffled, unroll=unroll)
 
             if minibatches > 1:
                 orders = epoch_orders(key, epochs, size)
             else:
                 orders = jnp.broadcast_to(jnp.arange(size), (epochs, size))
-        state, metrics = jax.lax.scan(epoch, state, orders)
+        state, metrics = jax.lax.scan(epoch, state, orders, unroll=unroll)
         metrics = dict(jax.tree.map(jnp.mean, metrics), **extra)
         if self.config.kl_target is not None:
             # d = KL(π_old‖π_new) over the whole batch, after all epochs (PPO §4).

@@ -161,7 +161,7 @@ class SerialEnvs(HostVectorEnv):
         finished = []
         for i, env in enumerate(self.envs):
             obs, reward, term, trunc, info = env.step(actions[i])
-            next_obs[i] = np.reshape(obs, self.observation_shape)
+            next_obs[i] = obs
             rewards[i] = reward
             self._returns[i] += reward
             self._lengths[i] += 1
@@ -176,7 +176,7 @@ class SerialEnvs(HostVectorEnv):
                     finished.append((i, float(self._returns[i]), int(self._lengths[i])))
                 self._returns[i], self._lengths[i] = 0.0, 0
                 obs, _ = env.reset()
-                observations[i] = np.reshape(obs, self.observation_shape)
+                observations[i] = obs
             elif observations is not None:
                 observations[i] = next_obs[i]
         if observations is None:

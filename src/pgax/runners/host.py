@@ -221,7 +221,8 @@ class HostRunner:
         rewards = np.empty((steps, count), np.float32)
         terminated = np.empty((steps, count), bool)
         truncated = np.empty((steps, count), bool)
-        discounted = np.empty((steps, count), np.float32)
+        scale_rewards = config.normalize_rewards
+        discounted = np.zeros((steps, count), np.float32)
         valid = None
         noise = self._noise(state.rng, (steps, count))
         recurrent = self.agent.recurrent
@@ -251,11 +252,13 @@ class HostRunner:
                 if valid is None:
                     valid = np.ones((steps, count), bool)
                 valid[t] = step.valid
-            disc = gamma * disc + step.rewards
-            discounted[t] = disc
             done = step.terminated | step.truncated
-            disc = np.where(done, 0.0, disc)
-            finished.extend(step.finished)
+            if scale_rewards:
+                disc = gamma * disc + step.rewards
+                discounted[t] = disc
+                disc = np.where(done, 0.0, disc)
+            if step.finished:
+                finished.extend(step.finished)
             raw, starts = step.observations, done
         state.observations, state.carry, state.starts, state.discounted_returns = \
             raw, carry, starts, disc
@@ -302,7 +305,10 @@ class HostRunner:
 
     def _update_step(self, agent_state: AgentState, data: RolloutData, key):
         agent_state, batch = self.batch(agent_state, data)
-        agent_state, metrics = self.agent.update(agent_state, batch, key)
+        # Nothing loops around this update, so a CNN's gradient steps can be straight-line
+        # code, which XLA's CPU backend runs ~15× faster than inside a loop (see update).
+        agent_state, metrics = self.agent.update(agent_state, batch, key,
+                                                 unroll=self.config.torso != "mlp")
         if self.config.normalize_observations:
             agent_state = agent_state._replace(observation_stats=update_running_mean_std(
                 agent_state.observation_stats, data.observations))
