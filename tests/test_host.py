@@ -374,3 +374,45 @@ def test_iqm_is_the_mean_of_the_middle_half():
     assert run.eval_return_iqm == pytest.approx(np.mean([2.0, 3.0, 4.0, 5.0]))
     assert run.summary()["eval_episode_returns"] == [[1.0, 2.0, 3.0, 100.0],
                                                      [-50.0, 4.0, 5.0, 6.0]]
+
+
+def test_a_saved_run_brings_back_its_parameters_and_normalisation_statistics(tmp_path):
+    import pgax
+    from pgax.errors import CheckpointError
+
+    run = train("ppo", "gymnasium:Pendulum-v1", 2 * 64 * 2, seeds=2, evals=1, eval_episodes=1,
+                progress=False, num_envs=2, rollout_length=64, normalize_observations=True,
+                normalize_rewards=True)
+    run.save(tmp_path)
+    agent, state = pgax.load_agent(tmp_path)
+    assert agent.config == run.config and agent.action_spec == run.agent.action_spec
+    for got, want in zip(jax.tree.leaves(state), jax.tree.leaves(run.final_state.agent),
+                         strict=True):
+        np.testing.assert_array_equal(got, want)
+    # The two runs' statistics differ, and both came back.
+    assert not np.array_equal(state.observation_stats.mean[0], state.observation_stats.mean[1])
+
+    path = tmp_path / "agent.safetensors"
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="corrupt"):
+        pgax.load_agent(tmp_path)
+    from safetensors.numpy import save
+
+    path.write_bytes(save({"w": np.zeros(3, np.float32)}))
+    with pytest.raises(CheckpointError, match="not a pgax agent state"):
+        pgax.load_agent(tmp_path)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        pgax.load_agent(tmp_path / "nowhere")
+
+
+def test_a_compiled_run_saves_its_agent_state_too(tmp_path):
+    import pgax
+
+    run = train("a2c", "CartPole-v1", 4 * 16 * 2, seeds=2, evals=1, eval_episodes=1,
+                progress=False, num_envs=4, rollout_length=16, hidden_sizes=(8,))
+    run.save(tmp_path)
+    _, state = pgax.load_agent(tmp_path)
+    saved = jax.tree.leaves(run.final_state.agent.params)
+    for got, want in zip(jax.tree.leaves(state.params), saved, strict=True):
+        np.testing.assert_array_equal(got, want)

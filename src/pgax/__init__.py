@@ -27,7 +27,7 @@ from pgax import (
     nets,
     runners,
 )
-from pgax.api import Run, train
+from pgax.api import Run, load_agent, train
 from pgax.errors import CheckpointError, ConfigError, TrainingError
 
 try:
@@ -36,4 +36,5 @@ except PackageNotFoundError:  # running from a source tree that was never instal
     __version__ = "0.0.0+unknown"
 
 __all__ = ["CheckpointError", "ConfigError", "Run", "TrainingError", "__version__", "agents",
-           "core", "envs", "errors", "learners", "mdp", "nets", "runners", "train"]
+           "core", "envs", "errors", "learners", "load_agent", "mdp", "nets", "runners",
+           "train"]

@@ -68,6 +68,7 @@ class Run:
     solved_at_s: float | None = None
     greedy_eval: bool = True
     runner: str = "compiled"  # or "host": environments stepped in Python
+    agent: ActorCriticAgent | None = dataclasses.field(repr=False, default=None)
 
     @property
     def runs(self) -> int:
@@ -127,12 +128,21 @@ class Run:
         }
 
     def save(self, out) -> Path:
-        """Write results.json, metrics.csv and learning_curve.png to `out` (atomically)."""
+        """Write results.json, metrics.csv, learning_curve.png and agent.safetensors (every
+        run's final agent state: parameters, normalisation statistics, optimiser state) to
+        `out`, each atomically; `load_agent(out)` reads the last back."""
+        from pgax.io.checkpoint import save_agent_state
         from pgax.io.files import write_csv, write_json
         from pgax.io.plots import learning_curve
 
         out = Path(out)
         write_json(out / "results.json", self.summary())
+        if self.final_state is not None and self.agent is not None:
+            save_agent_state(out / "agent.safetensors", self.final_state.agent, {
+                "algo": self.algo, "env": self.env, "runs": self.runs,
+                "config": dataclasses.asdict(self.config),
+                "action_spec": dataclasses.asdict(self.agent.action_spec),
+                "observation_shape": list(self.agent.observation_shape)})
         names = sorted(self.metrics)
         per_iteration = self.config.steps_per_iteration
         rows = []
@@ -143,6 +153,36 @@ class Run:
         write_csv(out / "metrics.csv", ["steps", "run", *names], rows)
         learning_curve(self, out / "learning_curve.png")
         return out
+
+
+def load_agent(directory):
+    """(agent, state) of the runs a `Run.save(directory)` wrote: the ActorCriticAgent and its
+    final AgentState stacked over runs, normalisation statistics included.
+
+        agent, state = pgax.load_agent("runs/ppo-HalfCheetah-v5")
+        params_of_run_0 = jax.tree.map(lambda x: x[0], state.params)
+    """
+    from pgax.agents import CONFIGS
+    from pgax.errors import CheckpointError
+    from pgax.io.checkpoint import load_agent_state, read_metadata
+    from pgax.nets.networks import ActionSpec
+
+    path = Path(directory) / "agent.safetensors"
+    saved = read_metadata(path)
+    try:
+        config = dict(saved["config"])
+        config = {k: tuple(v) if isinstance(v, list) else v for k, v in config.items()}
+        agent = ActorCriticAgent(CONFIGS[saved["algo"]](**config),
+                                 ActionSpec(**{k: tuple(v) if isinstance(v, list) else v
+                                               for k, v in saved["action_spec"].items()}),
+                                 tuple(saved["observation_shape"]))
+        runs = int(saved["runs"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise CheckpointError(f"{path} has no usable agent description ({error}); it was not "
+                              "written by Run.save.") from error
+    one = agent.init(jax.random.PRNGKey(0), 1)
+    template = jax.tree.map(lambda x: jnp.broadcast_to(x, (runs, *jnp.shape(x))), one)
+    return agent, load_agent_state(path, template)
 
 
 def _check_steps(steps, per_iteration: int) -> int:
@@ -321,7 +361,7 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                eval_steps=np.asarray(eval_steps), eval_returns=np.stack(eval_returns),
                wall_clock_s=time.perf_counter() - started, compile_s=compile_s,
                train_s=train_s, final_state=state, solved_at_s=solved_at,
-               greedy_eval=greedy_eval)
+               greedy_eval=greedy_eval, agent=runner.agent)
 
 
 def runs_on_host(env) -> bool:
@@ -447,7 +487,8 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
                steps=int(eval_steps[-1]), metrics=metrics, eval_steps=eval_steps,
                eval_returns=eval_returns, wall_clock_s=time.perf_counter() - started,
                compile_s=compile_s, train_s=train_s, final_state=HostRuns(stacked),
-               solved_at_s=solved_at, greedy_eval=greedy_eval, runner="host")
+               solved_at_s=solved_at, greedy_eval=greedy_eval, runner="host",
+               agent=runner.agent)
 
 
 @dataclasses.dataclass
