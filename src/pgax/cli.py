@@ -55,7 +55,8 @@ class Solve:
 class Train:
     """Train a deep agent: on a JAX-native environment the whole loop is compiled and seeds are
     vmapped; on a Gymnasium/envpool environment only its stepping runs in Python. Writes
-    results.json, metrics.csv and learning_curve.png to --out and prints a table.
+    results.json, metrics.csv, learning_curve.png and agent.safetensors to --out and prints a
+    table.
     Hyper-parameters left unset take the algorithm's defaults (see docs/agents.md)."""
 
     algo: tyro.conf.Positional[Literal["ppo", "ppo_kl", "trpo", "kl_pg", "a2c", "reinforce",
@@ -171,7 +172,7 @@ def run_train(config: Train) -> dict:
         f"compile {summary['compile_s']:.1f} s, train {summary['train_s']:.1f} s, "
         f"{summary['steps_per_second']:,.0f} steps/s over all runs, wall clock "
         f"{summary['wall_clock_s']:.1f} s; wrote {out}/results.json, metrics.csv, "
-        "learning_curve.png")
+        "learning_curve.png, agent.safetensors")
     return summary
 
 
