@@ -416,3 +416,13 @@ def test_a_compiled_run_saves_its_agent_state_too(tmp_path):
     saved = jax.tree.leaves(run.final_state.agent.params)
     for got, want in zip(jax.tree.leaves(state.params), saved, strict=True):
         np.testing.assert_array_equal(got, want)
+
+
+def test_a_recurrent_agent_trains_through_the_host_runner():
+    run = train("ppo", "gymnasium:CartPole-v1", 4 * 32 * 3, seeds=1, evals=1,
+                eval_episodes=2, progress=False, num_envs=4, rollout_length=32, core="gru",
+                core_size=16, minibatches=2, epochs=2)
+    assert np.isfinite(run.metrics["policy_loss"]).all()
+    # The first gradient step of each update sees ratio 1: the stored ln π_old, values and
+    # carries are the ones the rollout acted with, so nothing is clipped on the first pass.
+    assert np.all(run.metrics["approx_kl"] < 0.05)
