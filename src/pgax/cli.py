@@ -70,8 +70,9 @@ class Train:
     """environment id: a pgax or gymnax id (CartPole-v1, Pendulum-v1, Breakout-MinAtar, ...),
     compiled end to end; or any Gymnasium id (HalfCheetah-v5 with pgax[mujoco], ALE/Pong-v5
     with pgax[atari]), 'envpool:TASK' or 'gymnasium:ID', stepped on the host"""
-    preset: Literal["classic", "mujoco", "atari", "minatar", "none"] | None = None
-    """hyper-parameter family (docs/agents.md); default: recognised from --env"""
+    preset: Literal["auto", "classic", "mujoco", "atari", "minatar", "none"] = "auto"
+    """published hyper-parameters of a family (docs/host.md), under any flags given here;
+    auto recognises the family from --env, none applies nothing"""
     vectorization: Literal["serial", "sync", "async"] = "serial"
     """host environments: an in-process loop, Gymnasium's SyncVectorEnv, or AsyncVectorEnv"""
     steps: int = 300_000
@@ -152,7 +153,8 @@ def run_train(config: Train) -> dict:
 
     run = train(config.algo, config.env, config.steps, config.seeds, seed=config.seed,
                 evals=config.evals, eval_episodes=config.eval_episodes,
-                greedy_eval=config.greedy_eval, preset=config.preset,
+                greedy_eval=config.greedy_eval,
+                preset=None if config.preset == "auto" else config.preset,
                 vectorization=config.vectorization,
                 progress=config.progress, **config.overrides())
     default_out = Path("runs") / f"{config.algo}-{config.env.replace('/', '-').replace(':', '-')}"
