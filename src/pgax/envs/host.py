@@ -87,9 +87,11 @@ class ActionMap:
             return actions.astype(np.int64) + self.start
         if self.spec.bounds == "tanh":
             env_actions = self.mid + self.half * np.tanh(actions)
-        else:
-            env_actions = np.clip(actions, self.low, self.high)
-        return env_actions.reshape((actions.shape[0], *self.shape))
+        else:  # np.clip costs several µs more per call on arrays this small
+            env_actions = np.minimum(np.maximum(actions, self.low), self.high)
+        if env_actions.shape[1:] != self.shape:
+            env_actions = env_actions.reshape((actions.shape[0], *self.shape))
+        return env_actions
 
 
 def _observation_dtype(space):

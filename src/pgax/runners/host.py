@@ -96,7 +96,7 @@ class NumpyPolicy:
                 and config.activation in _NUMPY_ACTIVATIONS)
 
     def _features(self, raw_observations: np.ndarray) -> np.ndarray:
-        x = raw_observations.reshape((raw_observations.shape[0], -1)).astype(np.float32)
+        x = np.asarray(raw_observations.reshape((raw_observations.shape[0], -1)), np.float32)
         if self.stats is not None:
             x = np.clip((x - self.stats[0]) / self.stats[1], -10.0, 10.0)
         for kernel, bias in self.layers:
