@@ -19,12 +19,14 @@ the undiscounted sums of the environment's own rewards; an Atari game reports it
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import math
 from collections.abc import Callable
 
 import numpy as np
 
+from pgax.envs.spec import box_action_spec
 from pgax.errors import ConfigError
 from pgax.nets.networks import ActionSpec
 
@@ -58,11 +60,7 @@ def action_spec_of(space, name: str = "the environment") -> ActionSpec:
                               f"{space.nvec.shape}; pgax handles one-dimensional nvec only.")
         return ActionSpec.multi_discrete(space.nvec)
     if isinstance(space, spaces.Box):
-        shape = tuple(space.shape) or (1,)
-        low = np.broadcast_to(np.asarray(space.low, np.float32), shape).ravel()
-        high = np.broadcast_to(np.asarray(space.high, np.float32), shape).ravel()
-        return ActionSpec("continuous", action_dim=int(np.prod(shape)),
-                          low=tuple(float(x) for x in low), high=tuple(float(x) for x in high))
+        return box_action_spec(space)
     raise ConfigError(
         f"{name} has a {type(space).__name__} action space; pgax's agents handle Discrete, "
         "MultiDiscrete and Box action spaces.")
@@ -98,7 +96,7 @@ def _observation_dtype(space):
     return np.uint8 if np.dtype(space.dtype) == np.uint8 else np.float32
 
 
-class HostVectorEnv:
+class HostVectorEnv(abc.ABC):
     """The interface the host runner drives; see the module docstring for the contract."""
 
     num_envs: int
@@ -107,14 +105,28 @@ class HostVectorEnv:
     action_space: object
     name: str
 
+    def _describe(self, num_envs: int, name: str, observation_space, action_space) -> None:
+        """Record the spaces and start the per-environment episode tallies."""
+        self.num_envs, self.name, self.action_space = num_envs, name, action_space
+        self.observation_shape = tuple(observation_space.shape) or (1,)
+        self.observation_dtype = _observation_dtype(observation_space)
+        self._returns = np.zeros(num_envs)
+        self._lengths = np.zeros(num_envs, np.int64)
+
+    def _array(self, observations) -> np.ndarray:
+        return np.asarray(observations, self.observation_dtype).reshape(
+            (self.num_envs, *self.observation_shape))
+
+    @abc.abstractmethod
     def reset(self) -> np.ndarray:
-        raise NotImplementedError
+        """Start every environment; the first observations [B, *obs]."""
 
+    @abc.abstractmethod
     def step(self, actions: np.ndarray) -> HostStep:
-        raise NotImplementedError
+        """Step every environment once with `actions` (as the environments take them)."""
 
-    def close(self) -> None:
-        pass
+    def close(self) -> None:  # noqa: B027 (optional: not every backend holds anything)
+        """Release the environments' resources."""
 
     @property
     def max_episode_steps(self) -> int | None:
@@ -131,22 +143,14 @@ class SerialEnvs(HostVectorEnv):
 
     def __init__(self, make_env: Callable[[], object], num_envs: int, seed: int, name: str):
         self.envs = [make_env() for _ in range(num_envs)]
-        self.num_envs, self.seed, self.name = num_envs, seed, name
-        space = self.envs[0].observation_space
-        self.observation_shape = tuple(space.shape) or (1,)
-        self.observation_dtype = _observation_dtype(space)
-        self.action_space = self.envs[0].action_space
-        self._returns = np.zeros(num_envs)
-        self._lengths = np.zeros(num_envs, np.int64)
+        self.seed = seed
+        self._describe(num_envs, name, self.envs[0].observation_space,
+                       self.envs[0].action_space)
 
     @property
     def max_episode_steps(self):
         spec = getattr(self.envs[0], "spec", None)
         return getattr(spec, "max_episode_steps", None)
-
-    def _array(self, observations):
-        return np.asarray(observations, self.observation_dtype).reshape(
-            (self.num_envs, *self.observation_shape))
 
     def reset(self) -> np.ndarray:
         self._returns[:] = 0.0
@@ -201,17 +205,9 @@ class GymnasiumVector(HostVectorEnv):
 
         cls = gym.vector.AsyncVectorEnv if mode == "async" else gym.vector.SyncVectorEnv
         self.vector = cls([make_env] * num_envs, autoreset_mode=AutoresetMode.SAME_STEP)
-        self.num_envs, self.seed, self.name = num_envs, seed, name
-        space = self.vector.single_observation_space
-        self.observation_shape = tuple(space.shape) or (1,)
-        self.observation_dtype = _observation_dtype(space)
-        self.action_space = self.vector.single_action_space
-        self._returns = np.zeros(num_envs)
-        self._lengths = np.zeros(num_envs, np.int64)
-
-    def _array(self, observations):
-        return np.asarray(observations, self.observation_dtype).reshape(
-            (self.num_envs, *self.observation_shape))
+        self.seed = seed
+        self._describe(num_envs, name, self.vector.single_observation_space,
+                       self.vector.single_action_space)
 
     def reset(self):
         self._returns[:] = 0.0
@@ -262,22 +258,13 @@ class EnvpoolEnvs(HostVectorEnv):
             raise ConfigError(f"envpool has no task {task!r}; drop the 'envpool:' prefix to use "
                               "Gymnasium, or pick one of envpool.list_all_envs().")
         self.env = envpool.make(task, env_type="gymnasium", num_envs=num_envs, seed=seed)
-        self.num_envs, self.name = num_envs, f"envpool:{task}"
-        space = self.env.observation_space
-        self.observation_shape = tuple(space.shape) or (1,)
-        self.observation_dtype = _observation_dtype(space)
-        self.action_space = self.env.action_space
+        self._describe(num_envs, f"envpool:{task}", self.env.observation_space,
+                       self.env.action_space)
         self._resetting = np.zeros(num_envs, bool)
-        self._returns = np.zeros(num_envs)
-        self._lengths = np.zeros(num_envs, np.int64)
 
     @property
     def max_episode_steps(self):
         return self.env.spec.config.max_episode_steps
-
-    def _array(self, observations):
-        return np.asarray(observations, self.observation_dtype).reshape(
-            (self.num_envs, *self.observation_shape))
 
     def reset(self):
         self._resetting[:] = False

@@ -25,17 +25,22 @@ def make_gymnax(name: str, **kwargs):
     return gymnax.make(name, **kwargs)
 
 
+def box_action_spec(space) -> ActionSpec:
+    """ActionSpec of a Box (gymnax's or Gymnasium's): its elements flattened, with bounds."""
+    shape = tuple(space.shape) or (1,)
+    low = np.broadcast_to(np.asarray(space.low, np.float32), shape).ravel()
+    high = np.broadcast_to(np.asarray(space.high, np.float32), shape).ravel()
+    return ActionSpec("continuous", action_dim=int(np.prod(shape)),
+                      low=tuple(float(x) for x in low), high=tuple(float(x) for x in high))
+
+
 def action_spec(env, params) -> ActionSpec:
     """ActionSpec of a gymnax action space: Discrete(n) or a Box of continuous actions."""
     space = env.action_space(params)
     if isinstance(space, spaces.Discrete):
         return ActionSpec("discrete", num_actions=int(space.n))
     if isinstance(space, spaces.Box):
-        shape = tuple(space.shape) or (1,)
-        low = np.broadcast_to(np.asarray(space.low, np.float32), shape).ravel()
-        high = np.broadcast_to(np.asarray(space.high, np.float32), shape).ravel()
-        return ActionSpec("continuous", action_dim=int(np.prod(shape)),
-                          low=tuple(float(x) for x in low), high=tuple(float(x) for x in high))
+        return box_action_spec(space)
     raise ConfigError(
         f"{env.name} has a {type(space).__name__} action space; pgax's agents handle Discrete "
         "and Box action spaces.")
