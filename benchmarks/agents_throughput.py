@@ -16,15 +16,11 @@ Each measurement runs in a fresh process; pgax's steps/s exclude compilation (re
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
-import platform
-import subprocess
 import sys
 from pathlib import Path
 
-from cartpole_ppo import ANCHORS, HERE, VENVS, ratio, run
+from cartpole_ppo import HERE, ratio, run, run_stamp, sb3_python
 
 
 def main() -> int:
@@ -33,16 +29,10 @@ def main() -> int:
     parser.add_argument("--skip-setup", action="store_true", help="use the venvs as they are")
     parser.add_argument("--json", default=str(HERE / "results" / "agents_throughput.json"))
     args = parser.parse_args()
-    if not args.skip_setup:
-        subprocess.run(["bash", str(ANCHORS / "setup_venvs.sh"), "sb3"], check=True)
-    sb3 = str(VENVS / "sb3" / "bin" / "python")
+    sb3 = sb3_python(args.skip_setup)
     pgax_steps = "50000" if args.quick else "300000"
     sb3_steps = "10000" if args.quick else "50000"
-    results: dict = {
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-        "python": platform.python_version(),
-    }
+    results: dict = run_stamp()
     for case in ("trpo", "a2c", "a2c_gru", "a2c_shared", "a2c_gru_shared", "ppo", "ppo_lstm",
                  "ppo_lstm16", "cacla"):
         for seeds in (1, 8):

@@ -55,6 +55,20 @@ def run(python: str, script: str, *arguments: str, env: dict | None = None,
     return result
 
 
+def sb3_python(skip_setup: bool) -> str:
+    """The sb3 anchor venv's python, building the venv first unless told not to."""
+    if not skip_setup:
+        subprocess.run(["bash", str(ANCHORS / "setup_venvs.sh"), "sb3"], check=True)
+    return str(VENVS / "sb3" / "bin" / "python")
+
+
+def run_stamp() -> dict:
+    """When and where a benchmark ran: the header of every results file."""
+    return {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+            "python": platform.python_version()}
+
+
 def ratio(a, b):
     return None if a is None or b is None or b == 0 else a / b
 

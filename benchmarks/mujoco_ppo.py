@@ -11,15 +11,11 @@ pgax's training steps/s over SB3's `learn` steps/s; the target is ≥ 8×.
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
-import os
-import platform
-import subprocess
 import sys
 from pathlib import Path
 
-from cartpole_ppo import ANCHORS, HERE, VENVS, ratio, run
+from cartpole_ppo import HERE, ratio, run, run_stamp, sb3_python
 
 
 def main() -> int:
@@ -29,17 +25,11 @@ def main() -> int:
     parser.add_argument("--env", default="HalfCheetah-v5")
     parser.add_argument("--json", default=str(HERE / "results" / "mujoco_ppo.json"))
     args = parser.parse_args()
-    if not args.skip_setup:
-        subprocess.run(["bash", str(ANCHORS / "setup_venvs.sh"), "sb3"], check=True)
-    sb3 = str(VENVS / "sb3" / "bin" / "python")
+    sb3 = sb3_python(args.skip_setup)
     pgax_steps = "20480" if args.quick else "204800"
     sb3_steps = "4096" if args.quick else "40960"
-    results: dict = {
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
-        "python": platform.python_version(),
-        "env": args.env,
-    }
+    results: dict = run_stamp()
+    results["env"] = args.env
     results["pgax"] = run(sys.executable, "pgax_mujoco_ppo.py", "--env",
                           f"gymnasium:{args.env}", "--steps", pgax_steps)
     results["sb3"] = run(sb3, "sb3_mujoco_ppo.py", "--env", args.env, "--steps", sb3_steps)
