@@ -441,7 +441,7 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
                     update_key = jax.random.fold_in(state.key, index)
                     if index == 0:
                         compiling = time.perf_counter()
-                        runner.update(state.agent, data, update_key)  # compiles, result unused
+                        runner.compile(state.agent, data, update_key)
                         compile_s += time.perf_counter() - compiling
                         began += time.perf_counter() - compiling
                     state.agent, metrics = runner.update(state.agent, data, update_key)

@@ -314,10 +314,14 @@ class HostRunner:
                 agent_state.observation_stats, data.observations))
         return agent_state, metrics
 
-    def update(self, agent_state: AgentState, data: RolloutData, key):
-        """The agent's update on one rollout, jitted (compiled once, on the first call)."""
+    def compile(self, agent_state: AgentState, data: RolloutData, key) -> None:
+        """Compile the update for rollouts shaped like `data`, without running it."""
         if self._compiled_update is None:
             self._compiled_update = self._update.lower(agent_state, data, key).compile()
+
+    def update(self, agent_state: AgentState, data: RolloutData, key):
+        """The agent's update on one rollout, jitted (compiled once, on the first call)."""
+        self.compile(agent_state, data, key)
         return self._compiled_update(agent_state, data, key)
 
     # ---- evaluation ---------------------------------------------------------------------
