@@ -9,6 +9,7 @@ bonus, value coefficient 0.5, gradient norm 0.5, separate 64-64 tanh actor and c
 learned state-independent ln σ starting at 0, no observation or reward normalisation.
 Steps/s is `Run.steps_per_second`: rollouts and updates, compilation and evaluation excluded
 (compile_s is reported apart); SB3's figure is `model.learn`, whose only extra is its setup.
+PGAX_XLA_CORES=1 in its environment starts XLA on one core (see pgax/_xla.py).
 """
 
 import time
@@ -16,6 +17,7 @@ import time
 T_START = time.time()
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 from importlib.metadata import version  # noqa: E402
 
 from _report import finish  # noqa: E402  (benchmarks/anchors, stdlib only)
@@ -44,6 +46,7 @@ def main():
         library="pgax", env=run.env, steps=int(run.eval_steps[-1]),
         steps_per_s=run.steps_per_second, compile_s=run.compile_s, train_s=run.train_s,
         eval_return=run.eval_return_mean,
+        xla_cores=os.environ.get("PGAX_XLA_CORES") or "all",
         config={k: list(v) if isinstance(v, tuple) else v for k, v in SB3_DEFAULTS.items()},
         versions={m: version(m) for m in ("pgax", "jax", "gymnasium", "mujoco")},
         process_s=time.time() - (args.t0 or T_START),

@@ -10,20 +10,50 @@
 Set PGAX_XLA_FLAGS to replace these defaults ("" keeps XLA's own); flags already present in
 XLA_FLAGS win. Nothing changes when JAX's backend is already running, because XLA reads its
 flags only when it starts.
+
+PGAX_XLA_CORES=N starts JAX's CPU backend (here, at import) with the process allowed on N
+cores only, then gives the process its cores back. XLA sizes its thread pool, and the device
+count above, by the cores it may use when it starts; no flag sets them. With N = 1, XLA runs
+each program's independent kernels one after another on one thread instead of handing them
+between cores. That is the better trade for the host runner's small updates (a PPO update of
+SB3's defaults on HalfCheetah-v5: 27 ms against 35–38 ms, BENCHMARKS.md) and the worse one
+for compiled training on batched environments (CartPole PPO: 121k against 177k steps/s), so
+it is a choice, not a default. Environments and worker processes keep every core.
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 
 
-def default_flags() -> str:
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+def usable_cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
+def requested_cores() -> int | None:
+    """PGAX_XLA_CORES as a positive core count; None when unset, empty or invalid (an invalid
+    value is reported as a warning, not raised: it is read while `import pgax` runs, where an
+    exception would end the CLI with a traceback)."""
+    text = os.environ.get("PGAX_XLA_CORES", "").strip()
+    if not text:
+        return None
+    if not text.isdigit() or int(text) < 1:
+        warnings.warn(f"PGAX_XLA_CORES={text!r} is not a positive number of cores, so it is "
+                      "ignored and XLA uses every core; set it to 1, 2, ... or leave it unset.",
+                      RuntimeWarning, stacklevel=2)
+        return None
+    return int(text)
+
+
+def default_flags(cores: int | None = None) -> str:
+    """pgax's XLA flags for a backend on `cores` cores (default: every usable one)."""
+    cores = min(usable_cores() or 1, cores or usable_cores() or 1)
     return (f"--xla_backend_optimization_level=1 "
-            f"--xla_force_host_platform_device_count={max(1, cores or 1)}")
+            f"--xla_force_host_platform_device_count={cores}")
 
 
-def apply_default_flags() -> str:
+def apply_default_flags(cores: int | None = None) -> str:
     """Add pgax's defaults to XLA_FLAGS unless set there already; returns the flags in force."""
     try:
         from jax._src import xla_bridge
@@ -32,7 +62,7 @@ def apply_default_flags() -> str:
             return os.environ.get("XLA_FLAGS", "")
     except (ImportError, AttributeError):  # a JAX without this helper: assume not started
         pass
-    wanted = os.environ.get("PGAX_XLA_FLAGS", default_flags()).split()
+    wanted = os.environ.get("PGAX_XLA_FLAGS", default_flags(cores)).split()
     present = os.environ.get("XLA_FLAGS", "").split()
     names = {flag.split("=")[0] for flag in present}
     added = [flag for flag in wanted if flag.split("=")[0] not in names]
@@ -41,4 +71,28 @@ def apply_default_flags() -> str:
     return os.environ.get("XLA_FLAGS", "")
 
 
-apply_default_flags()
+def start_backend_on_cores(cores: int) -> bool:
+    """Start JAX's CPU backend while this process may use only `cores` cores (see the module
+    docstring), then restore its affinity. False when the backend is already running or the
+    platform cannot restrict affinity."""
+    if not hasattr(os, "sched_setaffinity"):
+        return False
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        return False
+    allowed = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, set(sorted(allowed)[:cores]))
+    try:
+        import jax
+
+        jax.devices()
+    finally:
+        os.sched_setaffinity(0, allowed)
+    return True
+
+
+_cores = requested_cores()
+apply_default_flags(_cores)
+if _cores is not None:
+    start_backend_on_cores(_cores)
