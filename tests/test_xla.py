@@ -49,3 +49,66 @@ def test_an_invalid_xla_cores_value_is_named_and_ignored():
     assert "PGAX_XLA_CORES='two' is not a positive number of cores" in stderr
     assert "Traceback" not in stderr
     assert found["devices"] == len(os.sched_getaffinity(0))
+
+
+def run_python(script: str, **environment):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("XLA_FLAGS", "PGAX_XLA_FLAGS", "PGAX_XLA_CORES")}
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            env=dict(env, **environment), timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_importing_pgax_leaves_jax_backend_unstarted_until_first_use():
+    found = run_python("""
+import json
+import pgax
+from jax._src import xla_bridge
+before = xla_bridge.backends_are_initialized()
+pgax.envs.make("ShortCorridor")
+print(json.dumps([before, xla_bridge.backends_are_initialized(), callable(pgax.train)]))
+""")
+    assert found == [False, True, True]
+
+
+def test_the_id_lists_read_before_jax_starts_match_the_registries():
+    import gymnax
+
+    from pgax import _env_ids, api, envs
+
+    assert set(_env_ids.PGAX_IDS) == set(envs.REGISTRY)
+    assert set(_env_ids.gymnax_builtin_ids()) == set(gymnax.registered_envs)
+    for env in ("CartPole-v1", "Breakout-MinAtar", "ShortCorridor", "HalfCheetah-v5",
+                "ALE/Pong-v5", "envpool:HalfCheetah-v5", "gymnasium:CartPole-v1"):
+        assert _env_ids.runs_on_host(env) == api.runs_on_host(env), env
+
+
+@needs_affinity
+@pytest.mark.parametrize("env,seeds,chosen", [
+    ("HalfCheetah-v5", 3, 1),      # host runner: seeds one after another
+    ("CartPole-v1", 1, 1),         # one compiled program
+    ("CartPole-v1", 3, None),      # vmapped seeds over one device per core
+])
+def test_the_cli_starts_xla_on_one_core_unless_seeds_run_side_by_side(env, seeds, chosen):
+    found = run_python(f"""
+import json, os
+from pgax.cli import Train, choose_xla_cores
+chosen = choose_xla_cores(Train(algo="ppo", env={env!r}, seeds={seeds}))
+import jax
+print(json.dumps([chosen, len(jax.devices()), len(os.sched_getaffinity(0))]))
+""")
+    cores = len(os.sched_getaffinity(0))
+    assert found == [chosen, 1 if chosen else cores, cores]
+
+
+@needs_affinity
+def test_the_users_xla_cores_wins_over_the_clis_choice():
+    found = run_python("""
+import json, os
+from pgax.cli import Train, choose_xla_cores
+chosen = choose_xla_cores(Train(algo="ppo", env="HalfCheetah-v5", seeds=1))
+import jax
+print(json.dumps([chosen, len(jax.devices())]))
+""", PGAX_XLA_CORES=str(len(os.sched_getaffinity(0))))
+    assert found == [None, len(os.sched_getaffinity(0))]

@@ -11,24 +11,29 @@ runner; `pgax.train` the one-call entry point; `pgax.experiments` the lecture's 
 textbook's figures, reproducible by name.
 """
 
+from __future__ import annotations
+
+import importlib
 from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING
 
 # First: XLA's flags (read when JAX starts its backend) and a deferred import of seaborn,
-# which gymnax loads for its Pong renderer only (~0.7 s).
+# which gymnax loads for its Pong renderer only (~0.7 s). Everything else is imported on first
+# use, because importing gymnax starts JAX's backend: `pgax.cli` parses its arguments, and may
+# choose how many cores XLA gets (pgax._xla.use_cores), before that happens.
 from pgax import (
     _lazy,  # noqa: F401
     _xla,  # noqa: F401
-    agents,
-    core,
-    envs,
     errors,
-    learners,
-    mdp,
-    nets,
-    runners,
 )
-from pgax.api import Run, load_agent, train
 from pgax.errors import CheckpointError, ConfigError, TrainingError
+
+if TYPE_CHECKING:
+    from pgax import agents, core, envs, learners, mdp, nets, runners
+    from pgax.api import Run, load_agent, train
+
+_SUBMODULES = ("agents", "core", "envs", "learners", "mdp", "nets", "runners")
+_FROM_API = ("Run", "load_agent", "train")
 
 try:
     __version__ = version("pgax")
@@ -38,3 +43,15 @@ except PackageNotFoundError:  # running from a source tree that was never instal
 __all__ = ["CheckpointError", "ConfigError", "Run", "TrainingError", "__version__", "agents",
            "core", "envs", "errors", "learners", "load_agent", "mdp", "nets", "runners",
            "train"]
+
+
+def __getattr__(name: str):
+    if name in _SUBMODULES:
+        return importlib.import_module(f"pgax.{name}")
+    if name in _FROM_API:
+        return getattr(importlib.import_module("pgax.api"), name)
+    raise AttributeError(f"module 'pgax' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

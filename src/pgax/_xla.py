@@ -11,14 +11,18 @@ Set PGAX_XLA_FLAGS to replace these defaults ("" keeps XLA's own); flags already
 XLA_FLAGS win. Nothing changes when JAX's backend is already running, because XLA reads its
 flags only when it starts.
 
-PGAX_XLA_CORES=N starts JAX's CPU backend (here, at import) with the process allowed on N
+PGAX_XLA_CORES=N starts JAX's CPU backend (at import) with the process allowed on N
 cores only, then gives the process its cores back. XLA sizes its thread pool, and the device
 count above, by the cores it may use when it starts; no flag sets them. With N = 1, XLA runs
 each program's independent kernels one after another on one thread instead of handing them
 between cores. That is the better trade for the host runner's small updates (a PPO update of
 SB3's defaults on HalfCheetah-v5: 27 ms against 35–38 ms, BENCHMARKS.md) and the worse one
-for compiled training on batched environments (CartPole PPO: 121k against 177k steps/s), so
-it is a choice, not a default. Environments and worker processes keep every core.
+for several compiled seeds, which run side by side on one device per core (8 CartPole PPO
+seeds: 210k against 370k steps/s); one compiled seed runs as fast or faster on one core.
+Environments and worker processes keep every core. `use_cores(N)` makes the same choice
+later, as long as the backend has not started: `import pgax` leaves it unstarted, and
+`pgax train` uses it to start XLA on one core unless the run vmaps several compiled seeds
+(pgax.cli.choose_xla_cores). PGAX_XLA_CORES, when set, wins.
 """
 
 from __future__ import annotations
@@ -63,12 +67,17 @@ def apply_default_flags(cores: int | None = None) -> str:
     except (ImportError, AttributeError):  # a JAX without this helper: assume not started
         pass
     wanted = os.environ.get("PGAX_XLA_FLAGS", default_flags(cores)).split()
-    present = os.environ.get("XLA_FLAGS", "").split()
+    present = [flag for flag in os.environ.get("XLA_FLAGS", "").split()
+               if flag not in _added]  # pgax's own earlier defaults give way to the new ones
     names = {flag.split("=")[0] for flag in present}
     added = [flag for flag in wanted if flag.split("=")[0] not in names]
-    if added:
+    _added[:] = added
+    if present or added:
         os.environ["XLA_FLAGS"] = " ".join(present + added)
     return os.environ.get("XLA_FLAGS", "")
+
+
+_added: list[str] = []  # the flags pgax put in XLA_FLAGS (the user's own are never touched)
 
 
 def start_backend_on_cores(cores: int) -> bool:
@@ -90,6 +99,17 @@ def start_backend_on_cores(cores: int) -> bool:
     finally:
         os.sched_setaffinity(0, allowed)
     return True
+
+
+def use_cores(cores: int) -> bool:
+    """Start JAX's backend on `cores` cores now, with pgax's default flags for that many, unless
+    it is running already (False) or PGAX_XLA_CORES chose for the user (False)."""
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized() or requested_cores() is not None:
+        return False
+    apply_default_flags(cores)
+    return start_backend_on_cores(cores)
 
 
 _cores = requested_cores()

@@ -56,7 +56,8 @@ class Train:
     """Train a deep agent: on a JAX-native environment the whole loop is compiled and seeds are
     vmapped; on a Gymnasium/envpool environment only its stepping runs in Python. Writes
     results.json, metrics.csv, learning_curve.png and agent.safetensors to --out and prints a
-    table.
+    table. XLA runs on one core unless several compiled seeds are vmapped, one per core
+    (the faster choice each way; PGAX_XLA_CORES=N decides instead).
     Hyper-parameters left unset take the algorithm's defaults (see docs/agents.md)."""
 
     algo: tyro.conf.Positional[Literal["ppo", "ppo_kl", "trpo", "kl_pg", "a2c", "reinforce",
@@ -325,6 +326,21 @@ def _plot_corridor(path: Path, history, best_p: float, best_value: float) -> Non
 COMMANDS = {"train": Train, "solve": Solve, "experiment": Experiment}
 
 
+def choose_xla_cores(config: Train) -> int | None:
+    """Start XLA on one core unless the run spreads vmapped seeds over the cores; returns the
+    cores chosen (None: left to XLA, to PGAX_XLA_CORES, or to a backend already running).
+
+    One core is the faster choice for anything that is one program at a time: a host-runner
+    run (its seeds go one after another) and a single compiled seed (docs/agents.md, "XLA
+    settings"). Several compiled seeds run side by side on one device per core."""
+    from pgax import _env_ids, _xla
+
+    on_host = _env_ids.runs_on_host(config.env)
+    if on_host is None or (not on_host and config.seeds > 1):
+        return None
+    return 1 if _xla.use_cores(1) else None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `pgax` command; returns the process exit status."""
     try:
@@ -333,6 +349,7 @@ def main(argv: list[str] | None = None) -> int:
             description="pgax: policy-gradient and actor-critic reinforcement learning on JAX.",
         )
         if isinstance(config, Train):
+            choose_xla_cores(config)
             run_train(config)
         elif isinstance(config, Solve):
             run_solve(config)

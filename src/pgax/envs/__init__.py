@@ -40,6 +40,8 @@ REGISTRY: dict[str, Callable[..., object]] = {
     "ContinuousBandit": ContinuousBandit,
     "MemoryChain": MemoryChain,
 }
+# pgax._env_ids.PGAX_IDS lists these ids for the CLI, which needs them before JAX starts
+# (tests/test_xla.py keeps the two in step).
 
 
 def make(name: str, **kwargs):
