@@ -517,3 +517,30 @@ def test_kl_pg_improves_on_its_reference_while_staying_close_to_it():
     with pytest.raises(ConfigError, match="kl_reference"):
         train("ppo", "CartPole-v1", 4096, num_envs=4, progress=False,
               reference_params=reference.params(0))
+
+
+def test_a_cnn_agent_trains_in_compiled_iterations_to_the_one_program_result():
+    """CNN torsos run a chunk as a Python loop of compiled iterations with unrolled updates
+    (api._IteratedChunk); the parameters must be those of the one-program lax.scan."""
+    overrides = dict(torso="minatar_cnn", num_envs=4, rollout_length=8, epochs=2,
+                     minibatches=2)
+    iterations, seeds = 3, 2
+    run = train("ppo", "Breakout-MinAtar", 4 * 8 * iterations, seeds=seeds, evals=1,
+                eval_episodes=1, progress=False, preset="none", **overrides)
+    runner, _ = make_runner("ppo", "Breakout-MinAtar", agents.make_config("ppo", **overrides))
+    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    state = jax.jit(lambda k: jax.lax.map(lambda key: runner.init(key, iterations, {}), k))(keys)
+    state, metrics = jax.jit(jax.vmap(lambda s: runner.run(s, iterations)))(state)
+    expected = jax.tree.leaves(state.agent.params)
+    found = jax.tree.leaves(run.final_state.agent.params)
+    assert len(found) == len(expected)
+    for a, b in zip(found, expected, strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-5)
+    assert run.metrics["policy_loss"].shape == (iterations, seeds)
+    np.testing.assert_allclose(run.metrics["value_loss"], np.asarray(metrics["value_loss"]).T,
+                               rtol=1e-4, atol=1e-6)
+    # and the parameters moved: the comparison is not of two untrained networks
+    initial = jax.tree.leaves(jax.jit(lambda k: jax.lax.map(
+        lambda key: runner.init(key, iterations, {}), k))(keys).agent.params)
+    assert max(float(np.abs(np.asarray(a) - np.asarray(b)).max())
+               for a, b in zip(found, initial, strict=True)) > 1e-4

@@ -89,6 +89,8 @@ def test_the_id_lists_read_before_jax_starts_match_the_registries():
     ("HalfCheetah-v5", 3, 1),      # host runner: seeds one after another
     ("CartPole-v1", 1, 1),         # one compiled program
     ("CartPole-v1", 3, None),      # vmapped seeds over one device per core
+    ("Breakout-MinAtar", 1, None),  # the preset's CNN gains from every core
+    ("ALE/Pong-v5", 1, None),      # the Nature CNN, on the host
 ])
 def test_the_cli_starts_xla_on_one_core_unless_seeds_run_side_by_side(env, seeds, chosen):
     found = run_python(f"""

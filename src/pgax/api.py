@@ -300,19 +300,36 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
         returns = runner.evaluate(state.agent, eval_key, eval_episodes, greedy=greedy_eval)
         return state, metrics, returns
 
+    def train_iteration(state):
+        return runner.iteration(state, unroll=True)
+
+    def evaluate(state, eval_key):
+        return runner.evaluate(state.agent, eval_key, eval_episodes, greedy=greedy_eval)
+
     compile_started = time.perf_counter()
     runs = keys.shape[0]
     eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), runs)
     sharding = run_sharding(runs)
-    over_runs = _over_runs(train_chunk, runs)
+
+    def shard(inputs: int) -> dict:  # every argument and result split over the runs
+        if sharding is None:
+            return {}
+        return dict(in_shardings=(sharding,) * inputs, out_shardings=sharding)
+
     if sharding is None:
         state = jax.jit(init)(keys, hyper)
-        step_chunk = jax.jit(over_runs, donate_argnums=0)
     else:
         keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
         state = jax.jit(init, out_shardings=sharding)(keys, hyper)
-        step_chunk = jax.jit(over_runs, donate_argnums=0,
-                             in_shardings=(sharding, sharding), out_shardings=sharding)
+    if config.torso == "mlp":
+        step_chunk = jax.jit(_over_runs(train_chunk, runs), donate_argnums=0, **shard(2))
+    else:
+        # XLA's CPU backend computes a convolution's gradient ~10× slower inside a loop, so a
+        # CNN agent's chunk is a Python loop of compiled iterations, each update unrolled
+        # (ActorCriticAgent.update): MinAtar Breakout PPO, 1,058 → 8,401 steps/s.
+        step_chunk = _IteratedChunk(
+            jax.jit(_over_runs(train_iteration, runs), donate_argnums=0, **shard(1)),
+            jax.jit(_over_runs(evaluate, runs), **shard(2)), chunk)
     start = initial_params if initial_params is not None else reference_params
     if start is not None or reference_params is not None:
         def every_run(params):
@@ -528,6 +545,31 @@ def _over_runs(fn, runs: int):
         return jax.tree.map(lambda x: jnp.expand_dims(x, 0), outputs)
 
     return single
+
+
+class _IteratedChunk:
+    """`chunk` calls of a compiled iteration and then a compiled evaluation, with the
+    interface of the one-program chunk (`lower(...).compile()`, then call)."""
+
+    def __init__(self, iteration, evaluate, chunk: int):
+        self.iteration, self.evaluate, self.chunk = iteration, evaluate, chunk
+
+    def lower(self, state, eval_keys):
+        self.iteration = self.iteration.lower(state).compile()
+        self.evaluate = self.evaluate.lower(state, eval_keys).compile()
+        return self
+
+    def compile(self):
+        return self
+
+    def __call__(self, state, eval_keys):
+        metrics = []
+        for _ in range(self.chunk):
+            state, iteration_metrics = self.iteration(state)
+            metrics.append(iteration_metrics)
+        returns = self.evaluate(state, eval_keys)
+        stacked = jax.tree.map(lambda *values: jnp.stack(values, axis=1), *metrics)
+        return state, stacked, returns
 
 
 def _check_finite(metrics: dict, steps: int) -> None:

@@ -327,14 +327,19 @@ COMMANDS = {"train": Train, "solve": Solve, "experiment": Experiment}
 
 
 def choose_xla_cores(config: Train) -> int | None:
-    """Start XLA on one core unless the run spreads vmapped seeds over the cores; returns the
+    """Start XLA on one core for an MLP agent that runs one program at a time; returns the
     cores chosen (None: left to XLA, to PGAX_XLA_CORES, or to a backend already running).
 
-    One core is the faster choice for anything that is one program at a time: a host-runner
+    One core is the faster choice for small networks one program at a time: a host-runner
     run (its seeds go one after another) and a single compiled seed (docs/agents.md, "XLA
-    settings"). Several compiled seeds run side by side on one device per core."""
-    from pgax import _env_ids, _xla
+    settings"). Several compiled seeds run side by side on one device per core, and a CNN's
+    convolutions are large enough to gain from every core."""
+    from pgax import _env_ids, _xla, presets
 
+    name = presets.family(config.env) if config.preset == "auto" else config.preset
+    torso = config.torso or presets.preset(name, config.algo).get("torso", "mlp")
+    if torso != "mlp":
+        return None
     on_host = _env_ids.runs_on_host(config.env)
     if on_host is None or (not on_host and config.seeds > 1):
         return None

@@ -155,11 +155,12 @@ class CompiledRunner:
                             core, starts)
         return state, batch, tally
 
-    def iteration(self, state: RunnerState):
-        """One rollout and one agent update; returns (state, metrics)."""
+    def iteration(self, state: RunnerState, unroll: bool = False):
+        """One rollout and one agent update; returns (state, metrics). `unroll` writes the
+        update's epochs and minibatches out (ActorCriticAgent.update)."""
         state, batch, (return_sum, episodes, length_sum) = self.rollout(state)
         key, update_key = jax.random.split(state.key)
-        agent_state, metrics = self.agent.update(state.agent, batch, update_key)
+        agent_state, metrics = self.agent.update(state.agent, batch, update_key, unroll=unroll)
         metrics = dict(
             metrics,
             episode_return=jnp.where(episodes > 0, return_sum / jnp.maximum(episodes, 1), jnp.nan),
