@@ -216,6 +216,21 @@ def test_a_sweep_lane_equals_the_run_with_that_value_alone():
         np.testing.assert_allclose(x[1], y[0], rtol=1e-5, atol=1e-6)
 
 
+def test_runs_that_do_not_divide_over_the_devices_are_padded_and_the_padding_dropped():
+    kwargs = dict(num_envs=4, rollout_length=32, progress=False, evals=2, eval_episodes=2)
+    swept = train("a2c", "CartPole-v1", 4 * 32 * 4, seeds=1,
+                  sweep={"learning_rate": [1e-3, 2e-3, 3e-3]}, **kwargs)
+    alone = train("a2c", "CartPole-v1", 4 * 32 * 4, seeds=1, learning_rate=3e-3, **kwargs)
+    assert swept.metrics["value_loss"].shape == (4, 3)
+    assert swept.eval_returns.shape == (2, 3, 2)
+    for x, y in zip(jax.tree.leaves(swept.final_state.agent.params),
+                    jax.tree.leaves(alone.final_state.agent.params), strict=True):
+        assert x.shape[0] == 3
+        np.testing.assert_allclose(x[2], y[0], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(swept.metrics["value_loss"][:, 2], alone.metrics["value_loss"][:, 0],
+                               rtol=1e-5)
+
+
 def test_observation_normalisation_statistics_live_in_the_agent_state():
     run = train("ppo", "Pendulum-v1", 4 * 64 * 2, num_envs=4, rollout_length=64,
                 normalize_observations=True, normalize_rewards=True, progress=False, evals=1,

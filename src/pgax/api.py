@@ -308,13 +308,21 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
 
     compile_started = time.perf_counter()
     runs = keys.shape[0]
-    eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), runs)
-    sharding = run_sharding(runs)
+    # Runs that do not divide over the devices are padded with copies of the last run (its
+    # results dropped), so that every core works: 3 CartPole PPO seeds on 2 cores ran at
+    # 162k steps/s on one device, 4 at 404k on two.
+    lanes = _lanes(runs)
+    keys, hyper = jax.tree.map(lambda x: _pad_runs(x, lanes), (keys, hyper))
+    eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), lanes)
+    sharding = run_sharding(lanes)
 
     def shard(inputs: int) -> dict:  # every argument and result split over the runs
         if sharding is None:
             return {}
         return dict(in_shardings=(sharding,) * inputs, out_shardings=sharding)
+
+    def over_runs(fn, inputs: int):
+        return _over_device_runs(fn, lanes, sharding, inputs)
 
     if sharding is None:
         state = jax.jit(init)(keys, hyper)
@@ -322,18 +330,18 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
         keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
         state = jax.jit(init, out_shardings=sharding)(keys, hyper)
     if config.torso == "mlp":
-        step_chunk = jax.jit(_over_runs(train_chunk, runs), donate_argnums=0, **shard(2))
+        step_chunk = jax.jit(over_runs(train_chunk, 2), donate_argnums=0, **shard(2))
     else:
         # XLA's CPU backend computes a convolution's gradient ~10× slower inside a loop, so a
         # CNN agent's chunk is a Python loop of compiled iterations, each update unrolled
         # (ActorCriticAgent.update): MinAtar Breakout PPO, 1,058 → 8,401 steps/s.
         step_chunk = _IteratedChunk(
-            jax.jit(_over_runs(train_iteration, runs), donate_argnums=0, **shard(1)),
-            jax.jit(_over_runs(evaluate, runs), **shard(2)), chunk)
+            jax.jit(over_runs(train_iteration, 1), donate_argnums=0, **shard(1)),
+            jax.jit(over_runs(evaluate, 2), **shard(2)), chunk)
     start = initial_params if initial_params is not None else reference_params
     if start is not None or reference_params is not None:
         def every_run(params):
-            stacked = jax.tree.map(lambda x: jnp.broadcast_to(x, (runs, *jnp.shape(x))), params)
+            stacked = jax.tree.map(lambda x: jnp.broadcast_to(x, (lanes, *jnp.shape(x))), params)
             return stacked if sharding is None else jax.device_put(stacked, sharding)
 
         agent_state = state.agent
@@ -358,8 +366,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
         for index in range(chunks):
             keys_now = jax.vmap(jax.random.fold_in, in_axes=(0, None))(eval_keys, index)
             state, metrics, returns = step_chunk(state, keys_now)
-            metrics = {k: np.asarray(v).T for k, v in metrics.items()}  # [chunk, runs]
-            returns = np.asarray(returns)
+            metrics = {k: np.asarray(v).T[:, :runs] for k, v in metrics.items()}  # [chunk, runs]
+            returns = np.asarray(returns)[:runs]
             done = (index + 1) * per_chunk
             _check_finite(metrics, done)
             pieces.append(metrics)
@@ -373,6 +381,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                 break
     train_s = time.perf_counter() - train_started
     metrics = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
+    if lanes > runs:
+        state = jax.tree.map(lambda x: x[:runs], state)
     return Run(algo=algo, env=env_name, config=config, seeds=seeds, sweep=sweep,
                steps=eval_steps[-1], metrics=metrics,
                eval_steps=np.asarray(eval_steps), eval_returns=np.stack(eval_returns),
@@ -515,6 +525,18 @@ class HostRuns:
     agent: object
 
 
+def _lanes(runs: int) -> int:
+    """How many runs to compute so that several divide evenly over the CPU devices."""
+    devices = len(jax.local_devices())
+    return runs if runs < 2 or devices < 2 else math.ceil(runs / devices) * devices
+
+
+def _pad_runs(x, lanes: int):
+    """x [runs, ...] with its last run repeated up to `lanes` runs."""
+    extra = lanes - x.shape[0]
+    return x if extra == 0 else jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])
+
+
 def run_sharding(runs: int):
     """Spread the runs over the host's devices when there are several (see pgax._xla).
 
@@ -545,6 +567,23 @@ def _over_runs(fn, runs: int):
         return jax.tree.map(lambda x: jnp.expand_dims(x, 0), outputs)
 
     return single
+
+
+def _over_device_runs(fn, runs: int, sharding, inputs: int):
+    """`fn` over a leading axis of runs split over `sharding`'s devices: each device applies
+    `_over_runs` to its own block, so with one run per device it runs that run unbatched.
+
+    Left to jit, a vmapped program over 2 runs on 2 devices is partitioned as one batched
+    program, with the batched dots and convolutions `_over_runs` avoids: 2 seeds of CartPole
+    PPO trained at 1.5× one seed's steps/s, and of MinAtar PPO at 1.0×."""
+    if sharding is None:
+        return _over_runs(fn, runs)
+    from jax.sharding import PartitionSpec
+
+    mesh = sharding.mesh
+    return jax.shard_map(_over_runs(fn, runs // mesh.size), mesh=mesh,
+                         in_specs=(PartitionSpec("runs"),) * inputs,
+                         out_specs=PartitionSpec("runs"), check_vma=False)
 
 
 class _IteratedChunk:
