@@ -56,8 +56,10 @@ class Train:
     """Train a deep agent: on a JAX-native environment the whole loop is compiled and seeds are
     vmapped; on a Gymnasium/envpool environment only its stepping runs in Python. Writes
     results.json, metrics.csv, learning_curve.png and agent.safetensors to --out and prints a
-    table. XLA runs on one core unless several compiled seeds are vmapped, one per core
-    (the faster choice each way; PGAX_XLA_CORES=N decides instead).
+    table. XLA runs on one core for an MLP agent that is one program at a time (a host run,
+    or one compiled seed), and on every core when compiled seeds are vmapped, one device
+    each, or the torso is a CNN: the faster choice each way (PGAX_XLA_CORES=N decides
+    instead).
     Hyper-parameters left unset take the algorithm's defaults (see docs/agents.md)."""
 
     algo: tyro.conf.Positional[Literal["ppo", "ppo_kl", "trpo", "kl_pg", "a2c", "reinforce",
