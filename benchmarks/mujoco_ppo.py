@@ -37,6 +37,8 @@ def main() -> int:
     parser.add_argument("--env", default="HalfCheetah-v5")
     parser.add_argument("--json", default=str(HERE / "results" / "mujoco_ppo.json"))
     args = parser.parse_args()
+    if args.rounds < 1:
+        parser.error("--rounds must be at least 1")
     sb3 = sb3_python(args.skip_setup)
     # About 10 s each at the usual speeds: long enough for steady state, short enough that a
     # round's three runs see the same machine.
@@ -48,7 +50,7 @@ def main() -> int:
     keys = list(RUNNERS)
     for index in range(args.rounds):
         measured = {}
-        for key in keys[index % 3:] + keys[:index % 3]:
+        for key in keys[index % len(keys):] + keys[:index % len(keys)]:
             _, script, env = RUNNERS[key]
             python = sb3 if key == "sb3" else sys.executable
             prefix = "" if key == "sb3" else "gymnasium:"

@@ -7,6 +7,10 @@ import jax
 import pytest
 from hypothesis import settings
 
+# Imported here, before any test module imports gymnax (which starts JAX's backend): pgax's
+# XLA flags (one CPU device per core) then apply, and the tests run the multi-device paths.
+import pgax  # noqa: F401
+
 # A second run of the suite reuses compiled programs instead of compiling them again.
 _CACHE = Path(os.environ.get("PGAX_TEST_JAX_CACHE", Path(__file__).parent.parent / ".jax_cache"))
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))

@@ -216,7 +216,21 @@ def test_a_sweep_lane_equals_the_run_with_that_value_alone():
         np.testing.assert_allclose(x[1], y[0], rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("runs,devices,lanes", [
+    (1, 2, 1), (2, 2, 2), (3, 2, 4), (3, 8, 3), (5, 2, 6), (8, 2, 8), (17, 16, 18)])
+def test_runs_are_padded_only_to_fill_whole_rows_of_devices(runs, devices, lanes):
+    from pgax.api import _lanes, _pad_runs
+
+    assert _lanes(runs, devices) == lanes
+    padded = _pad_runs(jnp.arange(runs), lanes)
+    assert padded.tolist() == list(range(runs)) + [runs - 1] * (lanes - runs)
+
+
+@pytest.mark.skipif(len(jax.devices()) < 2, reason="padding needs two or more CPU devices")
 def test_runs_that_do_not_divide_over_the_devices_are_padded_and_the_padding_dropped():
+    from pgax.api import _lanes
+
+    assert _lanes(3) > 3
     kwargs = dict(num_envs=4, rollout_length=32, progress=False, evals=2, eval_episodes=2)
     swept = train("a2c", "CartPole-v1", 4 * 32 * 4, seeds=1,
                   sweep={"learning_rate": [1e-3, 2e-3, 3e-3]}, **kwargs)

@@ -11,8 +11,10 @@ import pytest
 PROBE = """
 import json, os
 import pgax, jax
-print(json.dumps({"devices": len(jax.devices()), "affinity": len(os.sched_getaffinity(0)),
-                  "flags": os.environ.get("XLA_FLAGS", "")}))
+threads = [int(t) for t in os.listdir("/proc/self/task")]
+print(json.dumps({"devices": len(jax.devices()),
+                  "affinity": min(len(os.sched_getaffinity(t)) for t in threads),
+                  "threads": len(threads), "flags": os.environ.get("XLA_FLAGS", "")}))
 """
 
 
@@ -37,16 +39,17 @@ def test_by_default_there_is_one_cpu_device_per_usable_core():
 
 
 @needs_affinity
-def test_xla_cores_starts_the_backend_on_one_core_and_gives_the_process_its_cores_back():
+def test_xla_cores_starts_the_backend_on_one_core_and_gives_every_thread_its_cores_back():
     found, _ = probe(PGAX_XLA_CORES="1")
     assert found["devices"] == 1
+    assert found["threads"] > 1  # XLA's own threads are among those checked
     assert found["affinity"] == len(os.sched_getaffinity(0))
 
 
 @needs_affinity
 def test_an_invalid_xla_cores_value_is_named_and_ignored():
     found, stderr = probe(PGAX_XLA_CORES="two")
-    assert "PGAX_XLA_CORES='two' is not a positive number of cores" in stderr
+    assert stderr.count("PGAX_XLA_CORES='two' is not a positive number of cores") == 1
     assert "Traceback" not in stderr
     assert found["devices"] == len(os.sched_getaffinity(0))
 

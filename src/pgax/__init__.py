@@ -32,7 +32,8 @@ if TYPE_CHECKING:
     from pgax import agents, core, envs, learners, mdp, nets, runners
     from pgax.api import Run, load_agent, train
 
-_SUBMODULES = ("agents", "core", "envs", "learners", "mdp", "nets", "runners")
+_SUBMODULES = ("agents", "api", "core", "envs", "experiments", "io", "learners", "mdp", "nets",
+               "presets", "runners")
 _FROM_API = ("Run", "load_agent", "train")
 
 try:

@@ -12,7 +12,7 @@ XLA_FLAGS win. Nothing changes when JAX's backend is already running, because XL
 flags only when it starts.
 
 PGAX_XLA_CORES=N starts JAX's CPU backend (at import) with the process allowed on N
-cores only, then gives the process its cores back. XLA sizes its thread pool, and the device
+cores only, then gives every thread its cores back. XLA sizes its thread pool, and the device
 count above, by the cores it may use when it starts; no flag sets them. With N = 1, XLA runs
 each program's independent kernels one after another on one thread instead of handing them
 between cores. That is the better trade for the host runner's small updates (a PPO update of
@@ -27,6 +27,7 @@ later, as long as the backend has not started: `import pgax` leaves it unstarted
 
 from __future__ import annotations
 
+import functools
 import os
 import warnings
 
@@ -35,19 +36,24 @@ def usable_cores() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
+@functools.cache
 def requested_cores() -> int | None:
     """PGAX_XLA_CORES as a positive core count; None when unset, empty or invalid (an invalid
-    value is reported as a warning, not raised: it is read while `import pgax` runs, where an
-    exception would end the CLI with a traceback)."""
+    value is reported once, as a warning, not raised: it is read while `import pgax` runs,
+    where an exception would end the CLI with a traceback)."""
     text = os.environ.get("PGAX_XLA_CORES", "").strip()
     if not text:
         return None
-    if not text.isdigit() or int(text) < 1:
+    try:
+        cores = int(text)
+    except ValueError:
+        cores = 0
+    if cores < 1:
         warnings.warn(f"PGAX_XLA_CORES={text!r} is not a positive number of cores, so it is "
-                      "ignored and XLA uses every core; set it to 1, 2, ... or leave it unset.",
+                      "ignored; set it to 1, 2, ... or leave it unset.",
                       RuntimeWarning, stacklevel=2)
         return None
-    return int(text)
+    return cores
 
 
 def default_flags(cores: int | None = None) -> str:
@@ -97,8 +103,21 @@ def start_backend_on_cores(cores: int) -> bool:
 
         jax.devices()
     finally:
-        os.sched_setaffinity(0, allowed)
+        # sched_setaffinity sets one thread; the threads XLA started meanwhile inherited the
+        # narrow set, so every thread of the process gets the full set back.
+        for thread in _thread_ids():
+            try:
+                os.sched_setaffinity(thread, allowed)
+            except OSError:  # a thread that ended meanwhile
+                pass
     return True
+
+
+def _thread_ids() -> list[int]:
+    try:
+        return [int(name) for name in os.listdir("/proc/self/task")]
+    except OSError:  # no /proc: only this thread is known
+        return [0]
 
 
 def use_cores(cores: int) -> bool:
@@ -106,7 +125,12 @@ def use_cores(cores: int) -> bool:
     it is running already (False) or PGAX_XLA_CORES chose for the user (False)."""
     from jax._src import xla_bridge
 
-    if xla_bridge.backends_are_initialized() or requested_cores() is not None:
+    if requested_cores() is not None:
+        return False
+    if xla_bridge.backends_are_initialized():
+        warnings.warn(f"JAX's backend is already running, so XLA keeps its cores instead of "
+                      f"{cores}; call use_cores before anything else from pgax or JAX runs.",
+                      RuntimeWarning, stacklevel=2)
         return False
     apply_default_flags(cores)
     return start_backend_on_cores(cores)

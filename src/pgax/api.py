@@ -312,8 +312,9 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     # results dropped), so that every core works: 3 CartPole PPO seeds on 2 cores ran at
     # 162k steps/s on one device, 4 at 404k on two.
     lanes = _lanes(runs)
-    keys, hyper = jax.tree.map(lambda x: _pad_runs(x, lanes), (keys, hyper))
-    eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), lanes)
+    eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), runs)
+    keys, hyper, eval_keys = jax.tree.map(lambda x: _pad_runs(x, lanes),
+                                          (keys, hyper, eval_keys))
     sharding = run_sharding(lanes)
 
     def shard(inputs: int) -> dict:  # every argument and result split over the runs
@@ -334,7 +335,7 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     else:
         # XLA's CPU backend computes a convolution's gradient ~10× slower inside a loop, so a
         # CNN agent's chunk is a Python loop of compiled iterations, each update unrolled
-        # (ActorCriticAgent.update): MinAtar Breakout PPO, 1,058 → 8,401 steps/s.
+        # (ActorCriticAgent.update): MinAtar Breakout PPO, one seed, 1,028 → 7,565 steps/s.
         step_chunk = _IteratedChunk(
             jax.jit(over_runs(train_iteration, 1), donate_argnums=0, **shard(1)),
             jax.jit(over_runs(evaluate, 2), **shard(2)), chunk)
@@ -525,10 +526,15 @@ class HostRuns:
     agent: object
 
 
-def _lanes(runs: int) -> int:
-    """How many runs to compute so that several divide evenly over the CPU devices."""
-    devices = len(jax.local_devices())
-    return runs if runs < 2 or devices < 2 else math.ceil(runs / devices) * devices
+def _lanes(runs: int, devices: int | None = None) -> int:
+    """How many runs to compute so that they divide evenly over the devices they fill: the
+    runs themselves when there are no more of them than devices (one each), else the fewest
+    whole rows of `ceil(runs / devices)` per device (17 runs on 16 devices: 18)."""
+    devices = len(jax.local_devices()) if devices is None else devices
+    if runs <= devices:
+        return runs
+    per_device = math.ceil(runs / devices)
+    return per_device * math.ceil(runs / per_device)
 
 
 def _pad_runs(x, lanes: int):
@@ -581,9 +587,13 @@ def _over_device_runs(fn, runs: int, sharding, inputs: int):
     from jax.sharding import PartitionSpec
 
     mesh = sharding.mesh
-    return jax.shard_map(_over_runs(fn, runs // mesh.size), mesh=mesh,
-                         in_specs=(PartitionSpec("runs"),) * inputs,
-                         out_specs=PartitionSpec("runs"), check_vma=False)
+    specs = dict(mesh=mesh, in_specs=(PartitionSpec("runs"),) * inputs,
+                 out_specs=PartitionSpec("runs"))
+    if hasattr(jax, "shard_map"):  # JAX ≥ 0.7
+        return jax.shard_map(_over_runs(fn, runs // mesh.size), check_vma=False, **specs)
+    from jax.experimental.shard_map import shard_map
+
+    return shard_map(_over_runs(fn, runs // mesh.size), check_rep=False, **specs)
 
 
 class _IteratedChunk:
