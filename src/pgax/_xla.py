@@ -120,17 +120,19 @@ def _thread_ids() -> list[int]:
         return [0]
 
 
-def use_cores(cores: int) -> bool:
+def use_cores(cores: int, warn: bool = True) -> bool:
     """Start JAX's backend on `cores` cores now, with pgax's default flags for that many, unless
-    it is running already (False) or PGAX_XLA_CORES chose for the user (False)."""
+    it is running already (False; a warning unless `warn` is False) or PGAX_XLA_CORES chose
+    for the user (False)."""
     from jax._src import xla_bridge
 
     if requested_cores() is not None:
         return False
     if xla_bridge.backends_are_initialized():
-        warnings.warn(f"JAX's backend is already running, so XLA keeps its cores instead of "
-                      f"{cores}; call use_cores before anything else from pgax or JAX runs.",
-                      RuntimeWarning, stacklevel=2)
+        if warn:
+            warnings.warn(f"JAX's backend is already running, so XLA keeps its cores instead of "
+                          f"{cores}; call use_cores before anything else from pgax or JAX runs.",
+                          RuntimeWarning, stacklevel=2)
         return False
     apply_default_flags(cores)
     return start_backend_on_cores(cores)

@@ -345,7 +345,9 @@ def choose_xla_cores(config: Train) -> int | None:
     on_host = _env_ids.runs_on_host(config.env)
     if on_host is None or (not on_host and config.seeds > 1):
         return None
-    return 1 if _xla.use_cores(1) else None
+    # An automatic choice: when JAX is already running (pgax.cli.main called from Python),
+    # it quietly stays as it is.
+    return 1 if _xla.use_cores(1, warn=False) else None
 
 
 def main(argv: list[str] | None = None) -> int:
