@@ -82,9 +82,12 @@ def test_the_id_lists_read_before_jax_starts_match_the_registries():
 
     assert set(_env_ids.PGAX_IDS) == set(envs.REGISTRY)
     assert set(_env_ids.gymnax_builtin_ids()) == set(gymnax.registered_envs)
+    compiled = set(envs.REGISTRY) | set(gymnax.registered_envs)
     for env in ("CartPole-v1", "Breakout-MinAtar", "ShortCorridor", "HalfCheetah-v5",
-                "ALE/Pong-v5", "envpool:HalfCheetah-v5", "gymnasium:CartPole-v1"):
-        assert _env_ids.runs_on_host(env) == api.runs_on_host(env), env
+                "ALE/Pong-v5"):
+        assert _env_ids.runs_on_host(env) == (env not in compiled) == api.runs_on_host(env)
+    for env in ("envpool:HalfCheetah-v5", "gymnasium:CartPole-v1"):
+        assert _env_ids.runs_on_host(env) and api.runs_on_host(env)
 
 
 @needs_affinity

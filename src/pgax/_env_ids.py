@@ -3,7 +3,8 @@
 Importing gymnax starts JAX's backend, and the CLI wants to choose XLA's cores before that
 (pgax._xla.use_cores). `pgax.envs.REGISTRY` must list exactly PGAX_IDS, and
 `gymnax_builtin_ids()` must equal gymnax's own `registered_envs` (both tested);
-`pgax.api.runs_on_host` stays the authority once everything is imported.
+`pgax.api.runs_on_host` applies the same rule, and falls back on the imported registries
+where this module cannot tell.
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pgax import envs, presets
+from pgax import _env_ids, envs, presets
 from pgax.agents import SWEEPABLE, ActorCriticAgent, ActorCriticConfig, make_config
 from pgax.errors import ConfigError, TrainingError
 from pgax.runners.compiled import CompiledRunner
@@ -295,16 +295,15 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
         # several CPU devices (seen with 8 seeds on 2 devices, and once on 1 device).
         return jax.lax.map(lambda kh: runner.init(kh[0], iterations, kh[1]), (keys, hyper))
 
+    def evaluate(state, eval_key):
+        return runner.evaluate(state.agent, eval_key, eval_episodes, greedy=greedy_eval)
+
     def train_chunk(state, eval_key):
         state, metrics = runner.run(state, chunk)
-        returns = runner.evaluate(state.agent, eval_key, eval_episodes, greedy=greedy_eval)
-        return state, metrics, returns
+        return state, metrics, evaluate(state, eval_key)
 
     def train_iteration(state):
         return runner.iteration(state, unroll=True)
-
-    def evaluate(state, eval_key):
-        return runner.evaluate(state.agent, eval_key, eval_episodes, greedy=greedy_eval)
 
     compile_started = time.perf_counter()
     runs = keys.shape[0]
@@ -398,8 +397,9 @@ def runs_on_host(env) -> bool:
         return False
     if not isinstance(env, str):
         return True
-    if env.startswith(("envpool:", "gymnasium:")):
-        return True
+    verdict = _env_ids.runs_on_host(env)  # the same rule the CLI applies before JAX starts
+    if verdict is not None:
+        return verdict
     return env not in envs.REGISTRY and env not in envs.gymnax_ids()
 
 
