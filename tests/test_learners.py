@@ -39,16 +39,20 @@ def test_gradient_bandit_update_is_sutton_barto_2_12_with_the_running_mean():
 
 
 def _book_reinforce(theta, w, observations, actions, rewards, alpha, alpha_w, gamma, in_episode):
-    """A plain-Python transcription of S&B §13.3/§13.4's boxes for the corridor features."""
+    """A plain-Python transcription of S&B §13.3/§13.4's boxes for the corridor features
+    (`in_episode`), and of the fixed-θ form, whose baseline is the w the episode began with."""
     theta = np.array(theta, dtype=np.float64)
     theta0 = theta.copy()
     total = np.zeros_like(theta)
     T = len(rewards)
+    w0 = w
     for t in range(T):
         g = sum(gamma ** (k - t) * rewards[k] for k in range(t, T))
         delta = g - (w if alpha_w else 0.0)
         if alpha_w:
             w = w + alpha_w * delta
+            if not in_episode:  # the policy's δ uses the w the episode began with
+                delta = g - w0
         at = theta if in_episode else theta0
         pi = np.exp(at - at.max())
         pi /= pi.sum()
@@ -134,6 +138,36 @@ def test_reinforce_is_unbiased_and_a_baseline_cuts_variance_without_moving_the_m
         assert np.all(np.abs(updates.mean(axis=0) - np.asarray(exact)) <= 4 * se), (
             updates.mean(axis=0), exact, se)
     assert baseline_updates.var(axis=0).sum() < 0.5 * plain_updates.var(axis=0).sum()
+
+
+def test_a_baseline_learned_inside_the_episode_biases_the_books_form_but_not_the_fixed_theta_form():
+    """The corridor's one weight w is shared by every state, so when w moves during the
+    episode (the book's box) the baseline at step t has already seen G_k, k < t, which
+    contain the rewards that followed A_t: δ_t then loses part of A_t's effect. The
+    fixed-θ form uses the w the episode began with and stays unbiased."""
+    env = envs.ShortCorridor()
+    policy = corridor_policy()
+    alpha = 1e-6  # one episode's step, small enough that θ hardly moves inside it
+    keys = jax.random.split(jax.random.PRNGKey(4), 20_000)
+    theta = policy.init(None)
+    exact = np.asarray(mdp.policy_gradient(env.tabular_mdp(), lambda th: jnp.stack(
+        [jax.nn.softmax(th)] * 4), theta).autodiff)
+    means = {}
+    for update in ("end_of_episode", "in_episode"):
+        learner = learners.Reinforce(env, policy, learners.ReinforceConfig(
+            learning_rate=alpha, baseline_learning_rate=2.0**-3, update=update),
+            value=nets.LinearValue())
+        state = jax.vmap(learner.init, (0, None))(keys, env.default_params)
+        state = state._replace(value_params={"weights": jnp.full((keys.shape[0], 1), -40.0)})
+        after, _ = jax.jit(jax.vmap(learner.run, (0, None, None)), static_argnums=2)(
+            state, env.default_params, 1)
+        updates = (np.asarray(after.policy_params) - np.asarray(theta)) / alpha
+        se = updates.std(axis=0) / math.sqrt(updates.shape[0])
+        means[update] = updates.mean(axis=0)
+        if update == "end_of_episode":
+            assert np.all(np.abs(means[update] - exact) <= 4 * se), (means, exact, se)
+    # Measured: about 0.1 of the exact gradient at α_w = 2⁻³ (0.47 at the figure's 2⁻⁶).
+    assert 0 < means["in_episode"][0] < 0.3 * exact[0], (means, exact)
 
 
 def test_actor_critic_learns_the_fully_observed_corridor():

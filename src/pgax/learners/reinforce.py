@@ -12,7 +12,12 @@ Sutton & Barto (2018), §13.3 (box "REINFORCE: Monte-Carlo Policy-Gradient Contr
 in that order, so the score at step t is taken at the θ already moved by steps < t — exactly
 the book's pseudocode, which its Figures 13.1 and 13.2 use. `update="end_of_episode"` takes every
 policy step at the θ that generated the episode and applies their sum after the last one
-(the unbiased-gradient form deep-RL code uses); the baseline still moves step by step.
+(the unbiased-gradient form deep-RL code uses). Its policy δ_t = G_t − v̂(S_t, w_0) uses the
+w the episode began with, while w itself still learns step by step. In the book's form a w
+shared by several states (the corridor's v̂ = w) has, by step t, already moved toward the
+G_k, k < t, which contain the rewards that followed A_t, so δ_t loses part of A_t's effect:
+on the corridor at p = 0.05, w = −40 and α_w = 2⁻⁶ the expected step is 0.47 of the true gradient
+(`tests/test_learners.py` measures it).
 `returns="total"` uses G_0 for every t (the original REINFORCE of Williams 1992, higher
 variance); `discount_weighting=False` drops γ^t (the common, biased, practice that
 ascends the average value rather than the start value; lecture, "the discount in the
@@ -96,8 +101,8 @@ class Reinforce:
 
         The baseline w always moves step by step (the book's LMS update; summing its T steps
         at once would multiply its step size by T). The policy's step at t is taken at the
-        current θ ("in_episode") or at the θ that generated the episode, with the steps
-        summed and applied after the last one ("end_of_episode").
+        current θ and w ("in_episode"), or at the θ and w that generated the episode, with
+        the steps summed and applied after the last one ("end_of_episode").
         """
         config = self.config
         in_episode = config.update == "in_episode"
@@ -105,13 +110,15 @@ class Reinforce:
         def step(t, carry):
             theta, w, accumulated = carry
             obs, action = episode.observations[t], episode.actions[t]
-            delta = returns[t]
+            delta = policy_delta = returns[t]
             if self.value is not None:
                 v, grad_v = jax.value_and_grad(self.value.value)(w, obs)
-                delta = delta - v
+                delta = returns[t] - v
+                policy_delta = (delta if in_episode
+                                else returns[t] - self.value.value(value_params, obs))
                 w = ascend(w, grad_v, config.baseline_learning_rate * delta)
             weight = config.gamma**t if config.discount_weighting else 1.0
-            size = config.learning_rate * weight * delta
+            size = config.learning_rate * weight * policy_delta
             if in_episode:
                 theta = ascend(theta, score(self.policy, theta, obs, action), size)
             else:
