@@ -366,13 +366,21 @@ class ActorCriticAgent:
         reset wherever starts[t, b]. The torsos, input projections and heads run once over
         all T·B observations; only the cores' W_h h recursion is a lax.scan over time."""
         network = self.network
-        projected = network.apply(params, observations, method=ActorCriticNetwork.project)
+        # Torsos and heads on [T·B, ...]: XLA's CPU dot over two leading dims, and its
+        # kernel gradient, run far slower than one GEMM (PPO-LSTM16 23k → 26k steps/s).
+        leading = observations.shape[:2]
+        flat = observations.reshape((-1, *observations.shape[2:]))
+        projected = network.apply(params, flat, method=ActorCriticNetwork.project)
+        projected = projected.reshape((*leading, *projected.shape[1:]))
 
         def step(carry, xs):
             return network.apply(params, carry, *xs, method=ActorCriticNetwork.recur)
 
         _, hidden = jax.lax.scan(step, initial_carry, (projected, starts))
-        return network.apply(params, hidden, method=ActorCriticNetwork.heads)
+        outputs, values = network.apply(params, hidden.reshape((-1, *hidden.shape[2:])),
+                                        method=ActorCriticNetwork.heads)
+        return (outputs.reshape((*leading, *outputs.shape[1:])),
+                values.reshape(leading))
 
     def act_step(self, state: AgentState, carry, observations, starts, noise):
         """(carry', (A, ln π(A|S), v(S), head output)) for one step of a batch of episodes."""
@@ -407,9 +415,14 @@ class ActorCriticAgent:
             # v(S_{t+1}) from the carry after S_t, all T·B of them in one batched call: the
             # same numbers the critic would give stepping on, and the true final observation
             # of an episode cut by a time limit gets its own value.
+            # Flattened to [T·B, ...] first: XLA's CPU dot contracting over two leading dims
+            # (the kernel's gradient of a [T, B, F] input) is far slower than one GEMM.
+            leading = batch.rewards.shape
+            carries = jax.tree.map(lambda c: c.reshape((-1, *c.shape[2:])), batch.carries)
             next_values = jax.lax.stop_gradient(self.network.apply(
-                state.params, batch.carries, batch.next_observations,
-                method=ActorCriticNetwork.step_value))
+                state.params, carries,
+                batch.next_observations.reshape((-1, *self.observation_shape)),
+                method=ActorCriticNetwork.step_value)).reshape(leading)
         else:
             network = self.network
             flat = batch.next_observations.reshape((-1, *self.observation_shape))
