@@ -234,7 +234,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
           stop_at_return: float | None = None, config: ActorCriticConfig | None = None,
           on_eval: Callable[[int, np.ndarray], object] | None = None, greedy_eval: bool = True,
           initial_params=None, reference_params=None, preset: str | None = None,
-          vectorization: str = "serial", **overrides) -> Run:
+          vectorization: str = "serial", checkpoint=None, resume: bool = False,
+          **overrides) -> Run:
     """Train `algo` ("ppo", "a2c", "reinforce") on `env` for `steps` environment steps per run.
 
     `seeds` independent runs (keys split from `seed`) are vmapped; `sweep={"learning_rate":
@@ -256,8 +257,20 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     with `vectorization` "serial", "sync" or "async". `preset` ("classic", "mujoco", "atari",
     "minatar", or "none") picks a family's published hyper-parameters (pgax.presets); by
     default the family is recognised from the id. `overrides` win over the preset.
+
+    `checkpoint` (a directory) gets `checkpoint.safetensors` after every evaluation, written
+    atomically: the whole training state and the history so far. `resume=True` carries on
+    from it: a compiled run continues exactly where it stopped (environment states, keys and
+    recurrent carries included) and ends with the results an uninterrupted run would have; a
+    host run keeps its agent state (parameters, optimiser, normalisation) and step count but
+    starts fresh episodes, since Gymnasium environments cannot be saved without pickle. A
+    checkpoint written by a run with other arguments is refused (CheckpointError).
     """
     started = time.perf_counter()
+    if resume and checkpoint is None:
+        raise ConfigError("resume=True needs checkpoint=DIR, the directory a run checkpointed "
+                          "into.")
+    checkpoint_path = None if checkpoint is None else Path(checkpoint) / CHECKPOINT_NAME
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ConfigError(f"seeds is {seeds!r}; it must be an integer >= 1.")
     for name, value in (("evals", evals), ("eval_episodes", eval_episodes)):
@@ -272,7 +285,7 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                 f"{env!r} is stepped on the host, one run at a time.")
         return _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress,
                            stop_at_return, config, on_eval, greedy_eval, vectorization,
-                           started)
+                           started, checkpoint_path, resume)
     runner, env_name = make_runner(algo, env, config)
     config = runner.config
     iterations = _check_steps(steps, config.steps_per_iteration)
@@ -360,10 +373,30 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
 
     pieces, eval_steps, eval_returns = [], [], []
     solved_at = None
-    train_started = time.perf_counter()
     per_chunk = chunk * config.steps_per_iteration
+    identity = dict(runner="compiled", algo=algo, env=env_name, seeds=seeds, seed=seed,
+                    sweep=sweep, iterations=iterations, chunk=chunk, eval_episodes=eval_episodes,
+                    greedy_eval=greedy_eval, config=dataclasses.asdict(config))
+    first = 0
+    if resume:
+        from pgax.io.checkpoint import load_training_state
+
+        real_runs = jax.tree.map(lambda x: x[:runs], state)  # saved without the padding
+        loaded, history, description = load_training_state(
+            checkpoint_path, {"state": real_runs}, identity)
+        state = jax.tree.map(lambda x: _pad_runs(jnp.asarray(x), lanes), loaded["state"])
+        if sharding is not None:
+            state = jax.device_put(state, sharding)
+        first = int(description["progress"]["chunks"])
+        pieces = [{k[len("metrics/"):]: v for k, v in history.items()
+                   if k.startswith("metrics/")}]
+        eval_steps = [int(x) for x in history["eval_steps"]]
+        eval_returns = list(history["eval_returns"])
+    train_started = time.perf_counter()
     with _TrainingProgress(chunks * per_chunk, f"{algo} {env_name}", progress) as bar:
-        for index in range(chunks):
+        if first:
+            bar.update(first * per_chunk, runs, float(eval_returns[-1].mean()), 0.0)
+        for index in range(first, chunks):
             keys_now = jax.vmap(jax.random.fold_in, in_axes=(0, None))(eval_keys, index)
             state, metrics, returns = step_chunk(state, keys_now)
             metrics = {k: np.asarray(v).T[:, :runs] for k, v in metrics.items()}  # [chunk, runs]
@@ -373,6 +406,11 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
             pieces.append(metrics)
             eval_steps.append(done)
             eval_returns.append(returns)
+            if checkpoint_path is not None:
+                _save_checkpoint(checkpoint_path, {"state": jax.tree.map(lambda x: x[:runs],
+                                                                         state)},
+                                 pieces, eval_steps, eval_returns, identity,
+                                 {"chunks": index + 1, "steps": done})
             bar.update(done, runs, float(returns.mean()), time.perf_counter() - train_started)
             if on_eval is not None:
                 on_eval(done, returns)
@@ -389,6 +427,21 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                wall_clock_s=time.perf_counter() - started, compile_s=compile_s,
                train_s=train_s, final_state=state, solved_at_s=solved_at,
                greedy_eval=greedy_eval, agent=runner.agent)
+
+
+CHECKPOINT_NAME = "checkpoint.safetensors"
+
+
+def _save_checkpoint(path, states: dict, pieces: list, eval_steps, eval_returns,
+                     identity: dict, progress: dict) -> None:
+    """The training checkpoint after an evaluation: `states`, the metrics [iterations, runs]
+    and evaluations so far (see pgax.io.checkpoint.save_training_state)."""
+    from pgax.io.checkpoint import save_training_state
+
+    history = {f"metrics/{k}": np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
+    history["eval_steps"] = np.asarray(eval_steps, np.int64)
+    history["eval_returns"] = np.stack(eval_returns)
+    save_training_state(path, states, history, {"identity": identity, "progress": progress})
 
 
 def runs_on_host(env) -> bool:
@@ -430,7 +483,8 @@ def _check_agent_fits(config: ActorCriticConfig, algo: str, spec, shape, name: s
 
 
 def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, stop_at_return,
-                config, on_eval, greedy_eval, vectorization, started) -> Run:
+                config, on_eval, greedy_eval, vectorization, started, checkpoint_path=None,
+                resume=False) -> Run:
     """pgax.train on the host runner: each seed its own environments, one after another."""
     from pgax.envs.host import action_spec_of, make_host
     from pgax.runners.host import HostRunner
@@ -445,11 +499,20 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
     compile_s = train_s = 0.0
     solved_at = None
     env_name = None
+    identity = dict(runner="host", algo=algo,
+                    env=env if isinstance(env, str) else getattr(env, "__name__", repr(env)),
+                    seeds=seeds, seed=seed, iterations=iterations, chunk=chunk,
+                    eval_episodes=eval_episodes, greedy_eval=greedy_eval,
+                    config=dataclasses.asdict(config))
+    resumed = _HostResume.read(checkpoint_path, identity) if resume else None
     with _TrainingProgress(chunks * per_chunk * seeds, f"{algo} {env}", progress) as bar:
         for run in range(seeds):
-            train_envs = make_host(env, config.num_envs, seed=seed * 100_003 + run * 1_009,
+            first = 0 if resumed is None else resumed.first_iteration(run, iterations)
+            # A resumed run starts fresh episodes: seeded apart from the ones it began with.
+            env_seed = seed * 100_003 + run * 1_009 + first * 7_919
+            train_envs = make_host(env, config.num_envs, seed=env_seed,
                                    vectorization=vectorization)
-            eval_envs = make_host(env, eval_episodes, seed=seed * 100_003 + run * 1_009 + 500,
+            eval_envs = make_host(env, eval_episodes, seed=env_seed + 500,
                                   vectorization=vectorization)
             env_name = train_envs.name
             try:
@@ -463,11 +526,16 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
                 key = jax.random.fold_in(jax.random.PRNGKey(seed), run)
                 state = runner.init(key, iterations)
                 rows, returns = [], []
-                for index in range(iterations):
+                if first:
+                    resumed.restore(run, state)
+                    rows, returns = resumed.rows(run), list(resumed.returns(run))
+                    bar.update(run * chunks * per_chunk + first * config.steps_per_iteration,
+                               1, float(returns[-1].mean()), 0.0)
+                for index in range(first, iterations):
                     began = time.perf_counter()
                     data, finished = runner.rollout(state)
                     update_key = jax.random.fold_in(state.key, index)
-                    if index == 0:
+                    if index == first:
                         compiling = time.perf_counter()
                         runner.compile(state.agent, data, update_key)
                         compile_s += time.perf_counter() - compiling
@@ -489,6 +557,10 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
                         evaluated = runner.evaluate(state.agent, eval_envs, greedy=greedy_eval,
                                                     rng=rng)
                         returns.append(evaluated)
+                        if checkpoint_path is not None:
+                            _HostResume.save(checkpoint_path, identity, run, index + 1, state,
+                                             states, [*all_metrics, rows],
+                                             [*all_returns, np.stack(returns)])
                         if on_eval is not None:
                             on_eval(done, evaluated[None])
                     bar.update(run * chunks * per_chunk + done, 1,
@@ -517,6 +589,75 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
                compile_s=compile_s, train_s=train_s, final_state=HostRuns(stacked),
                solved_at_s=solved_at, greedy_eval=greedy_eval, runner="host",
                agent=runner.agent)
+
+
+@dataclasses.dataclass
+class _HostResume:
+    """What a host run's training checkpoint holds, and how a resumed run gets it back: the
+    finished runs' final agent states, the current run's agent state, key and noise
+    generator, and every run's metrics and evaluations so far."""
+
+    path: Path
+    run: int  # the run that was going on at the checkpoint
+    iterations: int  # how many of its iterations were done
+    rng_state: dict
+    history: dict
+
+    @staticmethod
+    def save(path, identity, run, iterations, state, finished_states, all_rows, all_returns):
+        from pgax.io.checkpoint import save_training_state
+
+        states = {f"run/{r}": agent for r, agent in enumerate(finished_states)}
+        states.update({"current": state.agent, "current_key": state.key})
+        history = {}
+        for r, (rows, returns) in enumerate(zip(all_rows, all_returns, strict=True)):
+            for name in rows[0]:
+                history[f"run/{r}/metrics/{name}"] = np.asarray([m[name] for m in rows])
+            history[f"run/{r}/returns"] = returns
+        save_training_state(path, states, history, {"identity": identity, "progress": {
+            "run": run, "iterations": iterations, "rng": state.rng.bit_generator.state}})
+
+    @classmethod
+    def read(cls, path, identity) -> _HostResume:
+        from pgax.io.checkpoint import load_training_state
+
+        _, history, description = load_training_state(path, {}, identity)
+        progress = description["progress"]
+        return cls(path, int(progress["run"]), int(progress["iterations"]), progress["rng"],
+                   history)
+
+    def first_iteration(self, run: int, iterations: int) -> int:
+        """The iteration `run` begins at: all of them done for a run finished before the
+        checkpoint, none for one that had not begun."""
+        if run < self.run:
+            return iterations
+        return self.iterations if run == self.run else 0
+
+    def rows(self, run: int) -> list[dict]:
+        prefix = f"run/{run}/metrics/"
+        columns = {k[len(prefix):]: v for k, v in self.history.items() if k.startswith(prefix)}
+        count = len(next(iter(columns.values())))
+        return [{name: float(values[i]) for name, values in columns.items()}
+                for i in range(count)]
+
+    def returns(self, run: int) -> np.ndarray:
+        return self.history[f"run/{run}/returns"]
+
+    def _load(self, name, template):
+        from pgax.io.checkpoint import load_training_state
+
+        states, _, _ = load_training_state(self.path, {name: template}, {})
+        return states[name]
+
+    def restore(self, run: int, state) -> None:
+        """Put the checkpoint's agent state (and, for the run that was going on, its key and
+        noise generator) into `state`, a fresh HostState of `run`, in place."""
+        if run < self.run:
+            state.agent = self._load(f"run/{run}", state.agent)
+            return
+        state.agent = self._load("current", state.agent)
+        state.key = self._load("current_key", state.key)
+        state.rng.bit_generator.state = self.rng_state
 
 
 @dataclasses.dataclass

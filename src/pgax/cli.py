@@ -56,10 +56,10 @@ class Train:
     """Train a deep agent: on a JAX-native environment the whole loop is compiled and seeds are
     vmapped; on a Gymnasium/envpool environment only its stepping runs in Python. Writes
     results.json, metrics.csv, learning_curve.png and agent.safetensors to --out and prints a
-    table. XLA runs on one core for an MLP agent that is one program at a time (a host run,
-    or one compiled seed), and on every core when compiled seeds are vmapped, one device
-    each, or the torso is a CNN: the faster choice each way (PGAX_XLA_CORES=N decides
-    instead).
+    table; checkpoint.safetensors there after every evaluation lets --resume carry on. XLA
+    runs on one core for an MLP agent that is one program at a time (a host run, or one
+    compiled seed), and on every core when compiled seeds are vmapped, one device each, or
+    the torso is a CNN: the faster choice each way (PGAX_XLA_CORES=N decides instead).
     Hyper-parameters left unset take the algorithm's defaults (see docs/agents.md)."""
 
     algo: tyro.conf.Positional[Literal["ppo", "ppo_kl", "trpo", "kl_pg", "a2c", "reinforce",
@@ -85,7 +85,12 @@ class Train:
     seed: int = 0
     """seed of the first run's key; the same seed gives the same parameters"""
     out: Path | None = None
-    """output directory (default: runs/ALGO-ENV)"""
+    """output directory (default: runs/ALGO-ENV); checkpoint.safetensors is written there
+    after every evaluation"""
+    resume: bool = False
+    """carry on from --out's checkpoint.safetensors, with the same arguments: a compiled run
+    ends exactly as an uninterrupted one; a host run keeps its agent and step count and starts
+    fresh episodes"""
     evals: int = 10
     """evaluations during training (each after a compiled chunk of training)"""
     eval_episodes: int = 16
@@ -154,14 +159,14 @@ def run_train(config: Train) -> dict:
 
     from pgax.api import train
 
+    default_out = Path("runs") / f"{config.algo}-{config.env.replace('/', '-').replace(':', '-')}"
+    out = config.out if config.out is not None else default_out
     run = train(config.algo, config.env, config.steps, config.seeds, seed=config.seed,
                 evals=config.evals, eval_episodes=config.eval_episodes,
                 greedy_eval=config.greedy_eval,
                 preset=None if config.preset == "auto" else config.preset,
-                vectorization=config.vectorization,
+                vectorization=config.vectorization, checkpoint=out, resume=config.resume,
                 progress=config.progress, **config.overrides())
-    default_out = Path("runs") / f"{config.algo}-{config.env.replace('/', '-').replace(':', '-')}"
-    out = config.out if config.out is not None else default_out
     run.save(out)
     summary = run.summary()
     table = Table(title=f"{config.algo} on {run.env}: {summary['steps']:,} steps × {run.runs} runs")
@@ -177,7 +182,7 @@ def run_train(config: Train) -> dict:
         f"compile {summary['compile_s']:.1f} s, train {summary['train_s']:.1f} s, "
         f"{summary['steps_per_second']:,.0f} steps/s over all runs, wall clock "
         f"{summary['wall_clock_s']:.1f} s; wrote {out}/results.json, metrics.csv, "
-        "learning_curve.png, agent.safetensors")
+        "learning_curve.png, agent.safetensors, checkpoint.safetensors")
     return summary
 
 

@@ -3,6 +3,11 @@
     save_agent_state("runs/ppo/agent.safetensors", run.final_state.agent, config)
     state = load_agent_state("runs/ppo/agent.safetensors", template)   # template: same pytree
 
+`save_training_state` / `load_training_state` hold what `pgax.train(checkpoint=DIR,
+resume=True)` needs to carry on: the whole training state and the history so far, tagged with
+the run's identity (algorithm, environment, config, seeds, steps) so that a checkpoint of
+another run is refused rather than continued.
+
 Every leaf of the state is one tensor named by its path in the pytree ("params/actor_torso/
 Dense_0/kernel", "observation_stats/mean", ...), so the parameters travel with everything
 else the agent needs to act as it was trained: the observation and return normalisation
@@ -23,6 +28,7 @@ from pgax.errors import CheckpointError
 from pgax.io.files import write_atomic
 
 FORMAT = "pgax-agent-state/1"
+TRAINING_FORMAT = "pgax-training-state/1"
 
 
 def _name(path) -> str:
@@ -35,16 +41,24 @@ def _name(path) -> str:
     return "/".join(parts)
 
 
-def save_agent_state(path, state, config: dict | None = None) -> Path:
-    """Write every leaf of `state` (any pytree of arrays) and `config` to `path`, atomically."""
+def _tensors(state, prefix: str = "") -> dict[str, np.ndarray]:
+    leaves = jax.tree_util.tree_flatten_with_path(state)[0]
+    # np.asarray(..., order="C"), not np.ascontiguousarray, which makes a 0-d leaf 1-d.
+    return {prefix + _name(p): np.asarray(leaf, order="C") for p, leaf in leaves}
+
+
+def _write(path, tensors: dict, config, format_tag: str) -> Path:
     from safetensors.numpy import save
 
-    leaves = jax.tree_util.tree_flatten_with_path(state)[0]
-    tensors = {_name(p): np.ascontiguousarray(np.asarray(leaf)) for p, leaf in leaves}
-    metadata = {"format": FORMAT, "config": json.dumps(config or {}, default=str)}
+    metadata = {"format": format_tag, "config": json.dumps(config or {}, default=str)}
     path = Path(path)
     write_atomic(path, save(tensors, metadata=metadata))
     return path
+
+
+def save_agent_state(path, state, config: dict | None = None) -> Path:
+    """Write every leaf of `state` (any pytree of arrays) and `config` to `path`, atomically."""
+    return _write(path, _tensors(state), config, FORMAT)
 
 
 def read_metadata(path) -> dict:
@@ -52,12 +66,67 @@ def read_metadata(path) -> dict:
     return json.loads(_open(path)[1].get("config", "{}"))
 
 
-def _open(path):
+def save_training_state(path, states: dict, history: dict, description: dict) -> Path:
+    """A checkpoint to resume training from, written atomically: each pytree of `states`
+    under its name ("state/...", "run/0/...") and each array of `history` (the metrics and
+    evaluations so far) under "history/...", with `description` (what run this is, and how
+    far it got) as JSON."""
+    tensors = {}
+    for name, state in states.items():
+        tensors.update(_tensors(state, f"{name}/"))
+    tensors.update({f"history/{k}": np.ascontiguousarray(np.asarray(v))
+                    for k, v in history.items()})
+    return _write(path, tensors, description, TRAINING_FORMAT)
+
+
+def _jsonable(value):
+    return json.loads(json.dumps(value, default=str))
+
+
+def load_training_state(path, templates: dict, identity: dict):
+    """(states shaped like `templates`, history, description) of a `save_training_state`
+    checkpoint; CheckpointError unless it was written by a run with this `identity`.
+    `templates` may be a function of the description (what the run had got to)."""
+    tensors, metadata = _open(path, TRAINING_FORMAT)
+    try:
+        description = json.loads(metadata.get("config", "{}"))
+        if "progress" not in description:
+            raise KeyError("progress")
+    except (ValueError, KeyError, TypeError) as error:
+        raise CheckpointError(f"checkpoint {path} has no readable description of its run "
+                              f"({error}); nothing was loaded.") from error
+    saved, wanted = description.get("identity", {}), _jsonable(identity)
+    for key, value in wanted.items():
+        theirs = saved.get(key)
+        if theirs != value:
+            if isinstance(value, dict) and isinstance(theirs, dict):  # name the config field
+                key = next(k for k in sorted(set(value) | set(theirs))
+                           if value.get(k) != theirs.get(k))
+                value, theirs = value.get(key), theirs.get(key)
+            raise CheckpointError(
+                f"checkpoint {path} was written by a different run: its {key} is {theirs!r}, "
+                f"this run's is {value!r}; resume with the same arguments, or train into "
+                "another directory.")
+    if callable(templates):
+        templates = templates(description)
+    states = {}
+    for name, template in templates.items():
+        prefix = f"{name}/"
+        mine = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+        states[name] = _restore(path, mine, template)
+    history = {k[len("history/"):]: v for k, v in tensors.items() if k.startswith("history/")}
+    return states, history, description
+
+
+def _open(path, format_tag: str = FORMAT):
     from safetensors import SafetensorError
     from safetensors.numpy import load
 
     path = Path(path)
     if not path.is_file():
+        if format_tag == TRAINING_FORMAT:
+            raise CheckpointError(f"there is no checkpoint {path} to resume from; give the "
+                                  "directory a run was training into (--out).")
         raise CheckpointError(f"checkpoint {path} does not exist; give the agent.safetensors "
                               "file that a run saved.")
     data = path.read_bytes()
@@ -68,9 +137,10 @@ def _open(path):
         raise CheckpointError(f"checkpoint {path} is corrupt or not a safetensors file "
                               f"({error}); nothing was loaded.") from error
     metadata = header.get("__metadata__") or {}
-    if metadata.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is a safetensors file, but not a pgax agent state "
-                              f"(format {metadata.get('format')!r}, expected {FORMAT!r}).")
+    if metadata.get("format") != format_tag:
+        what = "agent state" if format_tag == FORMAT else "training checkpoint"
+        raise CheckpointError(f"{path} is a safetensors file, but not a pgax {what} "
+                              f"(format {metadata.get('format')!r}, expected {format_tag!r}).")
     return tensors, metadata
 
 
@@ -78,6 +148,10 @@ def load_agent_state(path, template):
     """The state saved at `path`, as a pytree shaped like `template` (e.g. a fresh
     `agent.init(...)` of the same config, stacked over runs if the run had several)."""
     tensors, _ = _open(path)
+    return _restore(path, tensors, template)
+
+
+def _restore(path, tensors: dict, template):
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
     restored = []
     for key_path, leaf in leaves:

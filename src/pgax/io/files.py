@@ -20,6 +20,8 @@ def write_atomic(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(handle, "wb") as stream:
             stream.write(data)
+            stream.flush()
+            os.fsync(stream.fileno())  # the data is on disk before the rename makes it current
         os.replace(temporary, path)
     except BaseException:
         Path(temporary).unlink(missing_ok=True)

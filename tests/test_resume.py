@@ -1,0 +1,128 @@
+"""Training checkpoints: written after every evaluation, resumed exactly (compiled runs) or with
+the agent and step count kept (host runs), refused when they belong to another run."""
+
+import json
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from pgax import train
+from pgax.errors import CheckpointError, ConfigError
+from pgax.io.checkpoint import TRAINING_FORMAT, _open
+
+
+class Interrupted(Exception):
+    pass
+
+
+def _stop_after(evaluations: int):
+    seen = []
+
+    def on_eval(steps, returns):
+        seen.append(steps)
+        if len(seen) == evaluations:
+            raise Interrupted
+
+    return on_eval
+
+
+def _leaves_equal(a, b) -> bool:
+    return all(np.array_equal(np.asarray(x), np.asarray(y))
+               for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
+
+
+COMPILED = dict(seeds=3, evals=4, eval_episodes=4, progress=False, num_envs=4, rollout_length=32)
+
+
+def test_a_resumed_compiled_run_ends_exactly_as_an_uninterrupted_one(tmp_path):
+    whole = train("ppo", "CartPole-v1", 4096, **COMPILED)
+    with pytest.raises(Interrupted):
+        train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path, on_eval=_stop_after(2),
+              **COMPILED)
+    _, metadata = _open(tmp_path / "checkpoint.safetensors", TRAINING_FORMAT)
+    assert json.loads(metadata["config"])["progress"] == {"chunks": 2, "steps": 2048}
+    resumed = train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path, resume=True, **COMPILED)
+    assert _leaves_equal(whole.final_state, resumed.final_state)
+    assert set(whole.metrics) == set(resumed.metrics)
+    for name, values in whole.metrics.items():
+        np.testing.assert_array_equal(values, resumed.metrics[name], err_msg=name)
+    np.testing.assert_array_equal(whole.eval_returns, resumed.eval_returns)
+    np.testing.assert_array_equal(whole.eval_steps, resumed.eval_steps)
+    # The run trained, so an interrupted-and-resumed one that skipped the second half would
+    # not match: the state after two chunks is not the final state.
+    half = train("ppo", "CartPole-v1", 2048, **dict(COMPILED, evals=2))
+    assert not _leaves_equal(half.final_state.agent.params, whole.final_state.agent.params)
+
+
+def test_a_checkpoint_of_another_run_is_refused_by_name(tmp_path):
+    train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, **dict(COMPILED, evals=1))
+    differs = r"its learning_rate is 0\.001, this run's is 0\.0005"
+    with pytest.raises(CheckpointError, match=differs):
+        train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,
+              learning_rate=5e-4, **dict(COMPILED, evals=1))
+    with pytest.raises(CheckpointError, match="its seeds is 3, this run's is 2"):
+        train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,
+              **dict(COMPILED, evals=1, seeds=2))
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path / "elsewhere", resume=True,
+              **dict(COMPILED, evals=1))
+    with pytest.raises(ConfigError, match="checkpoint=DIR"):
+        train("ppo", "CartPole-v1", 1024, resume=True, **dict(COMPILED, evals=1))
+    (tmp_path / "checkpoint.safetensors").write_bytes(b"\x00" * 64)
+    with pytest.raises(CheckpointError, match="corrupt"):
+        train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,
+              **dict(COMPILED, evals=1))
+
+
+HOST = dict(seeds=2, evals=4, eval_episodes=3, progress=False, num_envs=4, rollout_length=32)
+
+
+def test_a_resumed_host_run_keeps_its_agent_and_steps_and_starts_new_episodes(tmp_path):
+    env = "gymnasium:CartPole-v1"
+    with pytest.raises(Interrupted):  # run 0's four evaluations, then run 1's second
+        train("ppo", env, 2048, checkpoint=tmp_path, on_eval=_stop_after(6), **HOST)
+    tensors, metadata = _open(tmp_path / "checkpoint.safetensors", TRAINING_FORMAT)
+    progress = json.loads(metadata["config"])["progress"]
+    assert (progress["run"], progress["iterations"]) == (1, 8)
+    resumed = train("ppo", env, 2048, checkpoint=tmp_path, resume=True, **HOST)
+    whole = train("ppo", env, 2048, **HOST)
+    assert resumed.eval_returns.shape == whole.eval_returns.shape == (4, 2, 3)
+    assert resumed.metrics["policy_loss"].shape == (16, 2)
+    # Run 0 had finished: the same final agent and history.
+    first = jax.tree.map(lambda x: np.asarray(x)[0], resumed.final_state.agent)
+    assert _leaves_equal(first, jax.tree.map(lambda x: np.asarray(x)[0], whole.final_state.agent))
+    np.testing.assert_array_equal(resumed.metrics["policy_loss"][:, 0],
+                                  whole.metrics["policy_loss"][:, 0])
+    # Run 1 went on from the checkpoint's agent: the same first half, its optimiser (and so
+    # its annealed step size) counting on, and new episodes in the second half.
+    np.testing.assert_array_equal(resumed.metrics["policy_loss"][:8, 1],
+                                  whole.metrics["policy_loss"][:8, 1])
+    saved_count = int(tensors["current/opt_state/count"])
+    assert saved_count == 8 * 4 * 4  # 8 iterations × 4 epochs × 4 minibatches
+    second = jax.tree.map(lambda x: np.asarray(x)[1], resumed.final_state.agent)
+    assert int(second.opt_state.count) == 2 * saved_count
+    assert not np.array_equal(resumed.metrics["policy_loss"][8:, 1],
+                              whole.metrics["policy_loss"][8:, 1])
+
+
+def test_the_cli_checkpoints_into_out_and_resumes(tmp_path):
+    args = [sys.executable, "-m", "pgax.cli", "train", "ppo", "--env", "CartPole-v1",
+            "--steps", "1024", "--num-envs", "4", "--rollout-length", "32", "--seeds", "1",
+            "--evals", "2", "--no-progress", "--out", str(tmp_path)]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "checkpoint.safetensors").is_file()
+    first = json.loads((tmp_path / "results.json").read_text())
+    # Resuming a finished run trains no further and writes the same results again.
+    again = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    second = json.loads((tmp_path / "results.json").read_text())
+    assert second["eval_return_per_seed"] == first["eval_return_per_seed"]
+    assert second["eval_episode_returns"] == first["eval_episode_returns"]
+    foreign = subprocess.run([*args, "--resume", "--learning-rate", "0.01"],
+                             capture_output=True, text=True, timeout=300)
+    assert foreign.returncode == 2
+    assert "learning_rate" in foreign.stderr and "Traceback" not in foreign.stderr
