@@ -1,6 +1,7 @@
 """pgax.nets: every parameterisation's score matches its closed form (S&B eqs. 2.12, 13.9,
 13.19-13.20), and configuration errors name the field."""
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -102,3 +103,27 @@ def test_bad_parameterisations_name_the_field():
         nets.MLPSoftmax(num_actions=2, hidden_sizes=(8, 0))
     with pytest.raises(ConfigError, match="initial_theta"):
         nets.ActionFeatureSoftmax(lambda o: jnp.eye(2), 2, initial_theta=(0.0,))
+
+
+@pytest.mark.parametrize(("size", "stride", "height", "width"),
+                         [(8, 4, 84, 84), (4, 2, 20, 20), (3, 1, 7, 9), (3, 2, 10, 11)])
+def test_sliced_convolution_is_the_valid_convolution(size, stride, height, width):
+    from pgax.nets.networks import SlicedConv
+
+    x = jax.random.normal(jax.random.PRNGKey(0), (3, height, width, 5))
+    sliced = SlicedConv(7, size, stride)
+    params = sliced.init(jax.random.PRNGKey(1), x)
+    params = jax.tree.map(lambda p: p + 0.1, params)  # a non-zero bias too
+    reference = nn.Conv(7, (size, size), (stride, stride), padding="VALID").apply(params, x)
+    out = sliced.apply(params, x)
+    assert out.shape == reference.shape
+    np.testing.assert_allclose(out, reference, rtol=1e-5, atol=1e-5)
+    # ... and so is its gradient with respect to the kernel and the input.
+    def loss(module, params, x):
+        return jnp.sum(jnp.sin(module.apply(params, x)))
+
+    mine = jax.grad(loss, argnums=(1, 2))(sliced, params, x)
+    theirs = jax.grad(loss, argnums=(1, 2))(
+        nn.Conv(7, (size, size), (stride, stride), padding="VALID"), params, x)
+    for a, b in zip(jax.tree.leaves(mine), jax.tree.leaves(theirs), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)

@@ -20,7 +20,7 @@ the value output.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import flax.linen as nn
@@ -87,6 +87,35 @@ class MLPTorso(nn.Module):
         return x
 
 
+class SlicedConv(nn.Module):
+    """A VALID convolution, y[n, p, q] = Σ_{i,j,c} x[n, s·p + i, s·q + j, c] K[i, j, c] + b,
+    computed as one matmul of the stacked strided slices x[:, i::s, j::s, :] (im2col) with K
+    reshaped to [k·k·C, F]. Its parameters are nn.Conv's ("kernel" [k, k, C, F], "bias").
+
+    Why: XLA's CPU backend computes this matmul and its gradient faster than its own
+    convolution; the Nature CNN's gradient on 256 frames took 0.28–0.34 s against 0.44–0.48 s
+    for lax.conv (same numbers to 1e-6).
+    """
+
+    features: int
+    size: int
+    stride: int
+    kernel_init: Callable = nn.initializers.lecun_normal()
+
+    @nn.compact
+    def __call__(self, x):
+        k, s = self.size, self.stride
+        channels = x.shape[-1]
+        kernel = self.param("kernel", self.kernel_init, (k, k, channels, self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        rows = (x.shape[-3] - k) // s + 1
+        cols = (x.shape[-2] - k) // s + 1
+        patches = jnp.concatenate(
+            [x[..., i:i + s * (rows - 1) + 1:s, j:j + s * (cols - 1) + 1:s, :]
+             for i in range(k) for j in range(k)], axis=-1)
+        return patches @ kernel.reshape(k * k * channels, self.features) + bias
+
+
 class CNNTorso(nn.Module):
     """Convolutions over [N, H, W, C] images, then a dense layer; relu throughout.
 
@@ -107,9 +136,10 @@ class CNNTorso(nn.Module):
         else:
             layers = ((16, 3, 1),)
             dense = 128
-        for features, size, stride in layers:
-            x = nn.Conv(features, (size, size), (stride, stride), padding="VALID",
-                        kernel_init=_orthogonal(2**0.5))(x)
+        for index, (features, size, stride) in enumerate(layers):
+            # Named as nn.Conv names them, so parameters and checkpoints keep their paths.
+            x = SlicedConv(features, size, stride, kernel_init=_orthogonal(2**0.5),
+                           name=f"Conv_{index}")(x)
             x = nn.relu(x)
         x = x.reshape((*x.shape[:-3], -1))
         return nn.relu(nn.Dense(dense, kernel_init=_orthogonal(2**0.5))(x))
