@@ -126,3 +126,21 @@ def test_the_cli_checkpoints_into_out_and_resumes(tmp_path):
                              capture_output=True, text=True, timeout=300)
     assert foreign.returncode == 2
     assert "learning_rate" in foreign.stderr and "Traceback" not in foreign.stderr
+
+
+def test_identity_ignores_config_fields_newer_than_the_checkpoint(tmp_path):
+    from pgax.io.checkpoint import load_training_state, save_training_state
+
+    path = tmp_path / "checkpoint.safetensors"
+    state = {"w": np.arange(3.0, dtype=np.float32)}
+    save_training_state(path, {"state": state}, {"eval_steps": np.array([1])}, {
+        "identity": {"algo": "ppo", "config": {"learning_rate": 0.001}}, "progress": {}})
+    newer = {"algo": "ppo", "config": {"learning_rate": 0.001, "a_new_field": 3}}
+    states, history, _ = load_training_state(path, {"state": state}, newer)
+    np.testing.assert_array_equal(states["state"]["w"], state["w"])
+    assert history["eval_steps"].tolist() == [1]
+    with pytest.raises(CheckpointError, match=r"its learning_rate is 0\.001"):
+        load_training_state(path, {"state": state},
+                            {"algo": "ppo", "config": {"learning_rate": 0.01}})
+    with pytest.raises(CheckpointError, match="its algo is 'ppo'"):
+        load_training_state(path, {"state": state}, {"algo": "a2c", "config": {}})
