@@ -43,10 +43,11 @@ def test_a_resumed_compiled_run_ends_exactly_as_an_uninterrupted_one(tmp_path):
         train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path, on_eval=_stop_after(2),
               **COMPILED)
     _, metadata = _open(tmp_path / "checkpoint.safetensors", TRAINING_FORMAT)
-    assert json.loads(metadata["config"])["progress"] == {"chunks": 2, "steps": 2048}
+    progress = json.loads(metadata["config"])["progress"]
+    assert (progress["chunks"], progress["steps"], progress["finished"]) == (2, 2048, False)
     resumed = train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path, resume=True, **COMPILED)
     assert _leaves_equal(whole.final_state, resumed.final_state)
-    assert set(whole.metrics) == set(resumed.metrics)
+    assert list(whole.metrics) == list(resumed.metrics)  # metrics.csv keeps its columns
     for name, values in whole.metrics.items():
         np.testing.assert_array_equal(values, resumed.metrics[name], err_msg=name)
     np.testing.assert_array_equal(whole.eval_returns, resumed.eval_returns)
@@ -57,12 +58,37 @@ def test_a_resumed_compiled_run_ends_exactly_as_an_uninterrupted_one(tmp_path):
     assert not _leaves_equal(half.final_state.agent.params, whole.final_state.agent.params)
 
 
+def test_a_run_that_reached_its_target_stays_stopped_and_an_unfinished_one_is_not_overwritten(
+        tmp_path):
+    solved = train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path / "solved",
+                   stop_at_return=0.0, **COMPILED)
+    assert len(solved.eval_steps) == 1 and solved.solved_at_s is not None
+    again = train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path / "solved", resume=True,
+                  stop_at_return=0.0, **COMPILED)
+    np.testing.assert_array_equal(again.eval_steps, solved.eval_steps)
+    assert again.solved_at_s == solved.solved_at_s
+    _, metadata = _open(tmp_path / "solved" / "checkpoint.safetensors", TRAINING_FORMAT)
+    before = json.loads(metadata["config"])["progress"]["train_s"]
+    assert before > 0 and again.train_s >= before  # the time trained before it counts
+    with pytest.raises(Interrupted):
+        train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path / "cut", on_eval=_stop_after(1),
+              **COMPILED)
+    with pytest.raises(CheckpointError, match="unfinished run"):
+        train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path / "cut", **COMPILED)
+
+
 def test_a_checkpoint_of_another_run_is_refused_by_name(tmp_path):
     train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, **dict(COMPILED, evals=1))
     differs = r"its learning_rate is 0\.001, this run's is 0\.0005"
     with pytest.raises(CheckpointError, match=differs):
         train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,
               learning_rate=5e-4, **dict(COMPILED, evals=1))
+    with pytest.raises(CheckpointError, match="its sweep is"):
+        train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,
+              sweep={"learning_rate": [1e-3]}, **dict(COMPILED, evals=1))
+    with pytest.raises(CheckpointError, match="its steps is 1024, this run's is 2048"):
+        train("ppo", "CartPole-v1", 2048, checkpoint=tmp_path, resume=True,
+              **dict(COMPILED, evals=1))
     with pytest.raises(CheckpointError, match="its seeds is 3, this run's is 2"):
         train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,
               **dict(COMPILED, evals=1, seeds=2))

@@ -14,6 +14,8 @@ empty string to switch it off) lets a second run of the same configuration skip 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 import math
 import os
 import time
@@ -271,6 +273,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
         raise ConfigError("resume=True needs checkpoint=DIR, the directory a run checkpointed "
                           "into.")
     checkpoint_path = None if checkpoint is None else Path(checkpoint) / CHECKPOINT_NAME
+    if not resume:
+        _refuse_to_overwrite(checkpoint_path)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ConfigError(f"seeds is {seeds!r}; it must be an integer >= 1.")
     for name, value in (("evals", evals), ("eval_episodes", eval_episodes)):
@@ -368,17 +372,15 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                     "penalise the KL to that policy.")
             agent_state = agent_state._replace(reference_params=every_run(reference_params))
         state = state._replace(agent=agent_state)
-    step_chunk = step_chunk.lower(state, eval_keys).compile()
-    compile_s = time.perf_counter() - compile_started
-
     pieces, eval_steps, eval_returns = [], [], []
     solved_at = None
     per_chunk = chunk * config.steps_per_iteration
-    identity = dict(runner="compiled", algo=algo, env=env_name, seeds=seeds, seed=seed,
-                    sweep=sweep, iterations=iterations, chunk=chunk, eval_episodes=eval_episodes,
-                    greedy_eval=greedy_eval, config=dataclasses.asdict(config))
-    first = 0
-    if resume:
+    identity = dict(runner="compiled", algo=algo, env=env_name, steps=steps, evals=evals,
+                    seeds=seeds, seed=seed, sweep=sweep, eval_episodes=eval_episodes,
+                    greedy_eval=greedy_eval, iterations=iterations, chunk=chunk,
+                    config=dataclasses.asdict(config))
+    first, earlier = 0, {"compile_s": 0.0, "train_s": 0.0}
+    if resume:  # checked before compiling, so that a wrong checkpoint is refused at once
         from pgax.io.checkpoint import load_training_state
 
         real_runs = jax.tree.map(lambda x: x[:runs], state)  # saved without the padding
@@ -387,15 +389,22 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
         state = jax.tree.map(lambda x: _pad_runs(jnp.asarray(x), lanes), loaded["state"])
         if sharding is not None:
             state = jax.device_put(state, sharding)
-        first = int(description["progress"]["chunks"])
-        pieces = [{k[len("metrics/"):]: v for k, v in history.items()
-                   if k.startswith("metrics/")}]
+        saved = description["progress"]
+        first = chunks if saved.get("finished") else int(saved["chunks"])
+        earlier = {"compile_s": saved.get("compile_s", 0.0), "train_s": saved.get("train_s", 0.0)}
+        solved_at = saved.get("solved_at_s")
+        pieces = [_metrics_in_order(history, saved)]
         eval_steps = [int(x) for x in history["eval_steps"]]
         eval_returns = list(history["eval_returns"])
+    if first < chunks:
+        step_chunk = step_chunk.lower(state, eval_keys).compile()
+    compile_s = time.perf_counter() - compile_started + earlier["compile_s"]
+
     train_started = time.perf_counter()
     with _TrainingProgress(chunks * per_chunk, f"{algo} {env_name}", progress) as bar:
         if first:
-            bar.update(first * per_chunk, runs, float(eval_returns[-1].mean()), 0.0)
+            bar.update(first * per_chunk, runs, float(eval_returns[-1].mean()),
+                       earlier["train_s"])
         for index in range(first, chunks):
             keys_now = jax.vmap(jax.random.fold_in, in_axes=(0, None))(eval_keys, index)
             state, metrics, returns = step_chunk(state, keys_now)
@@ -406,18 +415,24 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
             pieces.append(metrics)
             eval_steps.append(done)
             eval_returns.append(returns)
+            solved = stop_at_return is not None and returns.mean() >= stop_at_return
+            if solved:
+                solved_at = time.perf_counter() - started
+            trained = time.perf_counter() - train_started + earlier["train_s"]
             if checkpoint_path is not None:
                 _save_checkpoint(checkpoint_path, {"state": jax.tree.map(lambda x: x[:runs],
                                                                          state)},
-                                 pieces, eval_steps, eval_returns, identity,
-                                 {"chunks": index + 1, "steps": done})
-            bar.update(done, runs, float(returns.mean()), time.perf_counter() - train_started)
+                                 pieces, eval_steps, eval_returns, identity, {
+                                     "chunks": index + 1, "steps": done,
+                                     "finished": solved or index + 1 == chunks,
+                                     "solved_at_s": solved_at, "compile_s": compile_s,
+                                     "train_s": trained})
+            bar.update(done, runs, float(returns.mean()), trained)
             if on_eval is not None:
                 on_eval(done, returns)
-            if stop_at_return is not None and returns.mean() >= stop_at_return:
-                solved_at = time.perf_counter() - started
+            if solved:
                 break
-    train_s = time.perf_counter() - train_started
+    train_s = time.perf_counter() - train_started + earlier["train_s"]
     metrics = {k: np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
     if lanes > runs:
         state = jax.tree.map(lambda x: x[:runs], state)
@@ -441,7 +456,31 @@ def _save_checkpoint(path, states: dict, pieces: list, eval_steps, eval_returns,
     history = {f"metrics/{k}": np.concatenate([p[k] for p in pieces]) for k in pieces[0]}
     history["eval_steps"] = np.asarray(eval_steps, np.int64)
     history["eval_returns"] = np.stack(eval_returns)
+    progress = dict(progress, metric_names=list(pieces[0]))
     save_training_state(path, states, history, {"identity": identity, "progress": progress})
+
+
+def _metrics_in_order(history: dict, progress: dict, prefix: str = "metrics/") -> dict:
+    """The saved metrics, in the order the run produced them (safetensors sorts its keys)."""
+    return {name: history[prefix + name] for name in progress["metric_names"]}
+
+
+def _refuse_to_overwrite(path) -> None:
+    """A run that does not resume may replace only a finished pgax training checkpoint."""
+    from pgax.errors import CheckpointError
+    from pgax.io.checkpoint import TRAINING_FORMAT, _open
+
+    if path is None or not Path(path).exists():
+        return
+    try:
+        progress = json.loads(_open(path, TRAINING_FORMAT)[1]["config"])["progress"]
+    except (CheckpointError, KeyError, ValueError) as error:
+        raise CheckpointError(f"{path} exists and is not a finished pgax training checkpoint "
+                              f"({error}); move it, or train into another directory.") from error
+    if not progress.get("finished"):
+        raise CheckpointError(
+            f"{path} holds an unfinished run ({progress.get('steps')} steps done); pass "
+            "resume=True (--resume) to carry it on, or train into another directory.")
 
 
 def runs_on_host(env) -> bool:
@@ -499,12 +538,14 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
     compile_s = train_s = 0.0
     solved_at = None
     env_name = None
-    identity = dict(runner="host", algo=algo,
-                    env=env if isinstance(env, str) else getattr(env, "__name__", repr(env)),
-                    seeds=seeds, seed=seed, iterations=iterations, chunk=chunk,
-                    eval_episodes=eval_episodes, greedy_eval=greedy_eval,
+    identity = dict(runner="host", algo=algo, env=_host_env_name(env), steps=steps,
+                    evals=evals, seeds=seeds, seed=seed, eval_episodes=eval_episodes,
+                    greedy_eval=greedy_eval, iterations=iterations, chunk=chunk,
                     config=dataclasses.asdict(config))
     resumed = _HostResume.read(checkpoint_path, identity) if resume else None
+    if resumed is not None:
+        compile_s, train_s = resumed.compile_s, resumed.train_s
+        solved_at = resumed.solved_at_s
     with _TrainingProgress(chunks * per_chunk * seeds, f"{algo} {env}", progress) as bar:
         for run in range(seeds):
             first = 0 if resumed is None else resumed.first_iteration(run, iterations)
@@ -530,8 +571,9 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
                     resumed.restore(run, state)
                     rows, returns = resumed.rows(run), list(resumed.returns(run))
                     bar.update(run * chunks * per_chunk + first * config.steps_per_iteration,
-                               1, float(returns[-1].mean()), 0.0)
+                               1, float(returns[-1].mean()), train_s)
                 for index in range(first, iterations):
+                    solved = False
                     began = time.perf_counter()
                     data, finished = runner.rollout(state)
                     update_key = jax.random.fold_in(state.key, index)
@@ -557,18 +599,25 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
                         evaluated = runner.evaluate(state.agent, eval_envs, greedy=greedy_eval,
                                                     rng=rng)
                         returns.append(evaluated)
+                        solved = (stop_at_return is not None and seeds == 1
+                                  and evaluated.mean() >= stop_at_return)
+                        if solved:
+                            solved_at = time.perf_counter() - started
                         if checkpoint_path is not None:
                             _HostResume.save(checkpoint_path, identity, run, index + 1, state,
                                              states, [*all_metrics, rows],
-                                             [*all_returns, np.stack(returns)])
+                                             [*all_returns, np.stack(returns)], {
+                                                 "finished": solved or (
+                                                     run + 1 == seeds
+                                                     and index + 1 == iterations),
+                                                 "solved_at_s": solved_at,
+                                                 "compile_s": compile_s, "train_s": train_s})
                         if on_eval is not None:
                             on_eval(done, evaluated[None])
                     bar.update(run * chunks * per_chunk + done, 1,
                                float(returns[-1].mean()) if returns else float("nan"),
                                train_s)
-                    if (stop_at_return is not None and returns and (index + 1) % chunk == 0
-                            and returns[-1].mean() >= stop_at_return and seeds == 1):
-                        solved_at = time.perf_counter() - started
+                    if solved:
                         break
             finally:
                 train_envs.close()
@@ -591,6 +640,17 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
                agent=runner.agent)
 
 
+def _host_env_name(env) -> str:
+    """The environment as a checkpoint's identity names it: the id, or the factory's module
+    and qualified name (a lambda is '<lambda>', so two lambdas are not told apart)."""
+    if isinstance(env, str):
+        return env
+    factory = env.func if isinstance(env, functools.partial) else env
+    module = getattr(factory, "__module__", None) or type(factory).__module__
+    name = getattr(factory, "__qualname__", None) or type(factory).__qualname__
+    return f"{module}.{name}"
+
+
 @dataclasses.dataclass
 class _HostResume:
     """What a host run's training checkpoint holds, and how a resumed run gets it back: the
@@ -598,13 +658,13 @@ class _HostResume:
     generator, and every run's metrics and evaluations so far."""
 
     path: Path
-    run: int  # the run that was going on at the checkpoint
-    iterations: int  # how many of its iterations were done
-    rng_state: dict
+    tensors: dict  # the file's tensors, read once
+    progress: dict
     history: dict
 
     @staticmethod
-    def save(path, identity, run, iterations, state, finished_states, all_rows, all_returns):
+    def save(path, identity, run, iterations, state, finished_states, all_rows, all_returns,
+             extra: dict):
         from pgax.io.checkpoint import save_training_state
 
         states = {f"run/{r}": agent for r, agent in enumerate(finished_states)}
@@ -614,28 +674,39 @@ class _HostResume:
             for name in rows[0]:
                 history[f"run/{r}/metrics/{name}"] = np.asarray([m[name] for m in rows])
             history[f"run/{r}/returns"] = returns
-        save_training_state(path, states, history, {"identity": identity, "progress": {
-            "run": run, "iterations": iterations, "rng": state.rng.bit_generator.state}})
+        save_training_state(path, states, history, {"identity": identity, "progress": dict(
+            extra, run=run, iterations=iterations, rng=state.rng.bit_generator.state,
+            metric_names=list(all_rows[0][0]))})
 
     @classmethod
     def read(cls, path, identity) -> _HostResume:
-        from pgax.io.checkpoint import load_training_state
+        from pgax.io.checkpoint import TRAINING_FORMAT, _open, load_training_state
 
         _, history, description = load_training_state(path, {}, identity)
-        progress = description["progress"]
-        return cls(path, int(progress["run"]), int(progress["iterations"]), progress["rng"],
-                   history)
+        return cls(path, _open(path, TRAINING_FORMAT)[0], description["progress"], history)
+
+    @property
+    def compile_s(self) -> float:
+        return float(self.progress.get("compile_s", 0.0))
+
+    @property
+    def train_s(self) -> float:
+        return float(self.progress.get("train_s", 0.0))
+
+    @property
+    def solved_at_s(self):
+        return self.progress.get("solved_at_s")
 
     def first_iteration(self, run: int, iterations: int) -> int:
         """The iteration `run` begins at: all of them done for a run finished before the
-        checkpoint, none for one that had not begun."""
-        if run < self.run:
+        checkpoint (or for the run that reached stop_at_return), none for one not begun."""
+        current = int(self.progress["run"])
+        if run < current or (run == current and self.progress.get("finished")):
             return iterations
-        return self.iterations if run == self.run else 0
+        return int(self.progress["iterations"]) if run == current else 0
 
     def rows(self, run: int) -> list[dict]:
-        prefix = f"run/{run}/metrics/"
-        columns = {k[len(prefix):]: v for k, v in self.history.items() if k.startswith(prefix)}
+        columns = _metrics_in_order(self.history, self.progress, f"run/{run}/metrics/")
         count = len(next(iter(columns.values())))
         return [{name: float(values[i]) for name, values in columns.items()}
                 for i in range(count)]
@@ -644,20 +715,21 @@ class _HostResume:
         return self.history[f"run/{run}/returns"]
 
     def _load(self, name, template):
-        from pgax.io.checkpoint import load_training_state
+        from pgax.io.checkpoint import _restore
 
-        states, _, _ = load_training_state(self.path, {name: template}, {})
-        return states[name]
+        prefix = f"{name}/"
+        return _restore(self.path, {k[len(prefix):]: v for k, v in self.tensors.items()
+                                    if k.startswith(prefix)}, template)
 
     def restore(self, run: int, state) -> None:
         """Put the checkpoint's agent state (and, for the run that was going on, its key and
         noise generator) into `state`, a fresh HostState of `run`, in place."""
-        if run < self.run:
+        if run < int(self.progress["run"]):
             state.agent = self._load(f"run/{run}", state.agent)
             return
         state.agent = self._load("current", state.agent)
         state.key = self._load("current_key", state.key)
-        state.rng.bit_generator.state = self.rng_state
+        state.rng.bit_generator.state = self.progress["rng"]
 
 
 @dataclasses.dataclass

@@ -98,11 +98,11 @@ def load_training_state(path, templates: dict, identity: dict):
     saved, wanted = description.get("identity", {}), _jsonable(identity)
     for key, value in wanted.items():
         theirs = saved.get(key)
-        if isinstance(value, dict) and isinstance(theirs, dict):
+        if key == "config" and isinstance(value, dict) and isinstance(theirs, dict):
             # A config field the checkpoint lacks was added to pgax after it was written.
             value = {k: v for k, v in value.items() if k in theirs}
         if theirs != value:
-            if isinstance(value, dict) and isinstance(theirs, dict):  # name the config field
+            if key == "config" and isinstance(value, dict) and isinstance(theirs, dict):
                 key = next(k for k in sorted(set(value) | set(theirs))
                            if value.get(k) != theirs.get(k))
                 value, theirs = value.get(key), theirs.get(key)

@@ -16,8 +16,8 @@ policy step at the θ that generated the episode and applies their sum after the
 w the episode began with, while w itself still learns step by step. In the book's form a w
 shared by several states (the corridor's v̂ = w) has, by step t, already moved toward the
 G_k, k < t, which contain the rewards that followed A_t, so δ_t loses part of A_t's effect:
-on the corridor at p = 0.05, w = −40 and α_w = 2⁻⁶ the expected step is 0.47 of the true gradient
-(`tests/test_learners.py` measures it).
+on the corridor at p = 0.05, w = −40 and α_w = 2⁻⁶ the expected step measured 0.47 of the true
+gradient (`tests/test_learners.py` checks it at α_w = 2⁻³, where it is about 0.1).
 `returns="total"` uses G_0 for every t (the original REINFORCE of Williams 1992, higher
 variance); `discount_weighting=False` drops γ^t (the common, biased, practice that
 ascends the average value rather than the start value; lecture, "the discount in the

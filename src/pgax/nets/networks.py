@@ -94,7 +94,7 @@ class SlicedConv(nn.Module):
 
     Why: XLA's CPU backend computes this matmul and its gradient faster than its own
     convolution; the Nature CNN's gradient on 256 frames took 0.28–0.34 s against 0.44–0.48 s
-    for lax.conv (same numbers to 1e-6).
+    for lax.conv (the same numbers to float32 rounding; `tests/test_nets.py`).
     """
 
     features: int
