@@ -462,7 +462,9 @@ def _save_checkpoint(path, states: dict, pieces: list, eval_steps, eval_returns,
 
 def _metrics_in_order(history: dict, progress: dict, prefix: str = "metrics/") -> dict:
     """The saved metrics, in the order the run produced them (safetensors sorts its keys)."""
-    return {name: history[prefix + name] for name in progress["metric_names"]}
+    names = progress.get("metric_names") or [k[len(prefix):] for k in history
+                                             if k.startswith(prefix)]
+    return {name: history[prefix + name] for name in names}
 
 
 def _refuse_to_overwrite(path) -> None:
