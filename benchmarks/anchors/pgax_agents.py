@@ -2,7 +2,8 @@
 
     python benchmarks/anchors/pgax_agents.py --case CASE [--seeds K] [--steps N] [--json F]
 
-CASE: trpo, a2c, a2c_gru, a2c_shared, a2c_gru_shared, ppo, ppo_lstm, ppo_lstm16, cacla.
+CASE: trpo, a2c, a2c_gru, a2c_shared, a2c_gru_shared, ppo, ppo_lstm, ppo_lstm16, cacla,
+a2c_same_params, ppo_same_params.
 
 Steps/s is the run's `steps_per_second`: training only, over all vmapped seeds, with the
 ahead-of-time compile reported apart. One greedy evaluation at the end gives the return.
@@ -19,6 +20,7 @@ from importlib.metadata import version  # noqa: E402
 from _report import finish  # noqa: E402  (benchmarks/anchors, stdlib only)
 
 import pgax  # noqa: E402
+from pgax.nets.networks import count_parameters  # noqa: E402
 
 NET = dict(hidden_sizes=(64, 64), activation="tanh", shared_torso=False)
 CASES = {
@@ -42,6 +44,13 @@ CASES = {
                                               sequence_length=16)),
     "cacla": ("cacla", "Pendulum-v1", dict(NET, num_envs=32, rollout_length=32, epochs=4,
                                            minibatches=4)),
+    # Feed-forward networks with the recurrent ones' parameter counts: an extra 192- or
+    # 256-unit layer where the GRU or LSTM would be (58.8k vs 59.1k, 75.3k vs 75.2k).
+    "a2c_same_params": ("a2c", "CartPole-v1", dict(NET, num_envs=8, rollout_length=5,
+                                                   hidden_sizes=(64, 64, 192, 64))),
+    "ppo_same_params": ("ppo", "CartPole-v1", dict(NET, num_envs=8, rollout_length=128,
+                                                   epochs=4, minibatches=4,
+                                                   hidden_sizes=(64, 64, 256, 64))),
 }
 
 
@@ -60,6 +69,7 @@ def main():
         library="pgax", case=args.case, algo=algo, env=env, seeds=args.seeds,
         steps=args.steps, steps_per_s=run.steps_per_second, compile_s=run.compile_s,
         train_s=run.train_s, eval_return=run.eval_return_mean,
+        parameters=count_parameters(run.params(0)),
         config={k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()},
         versions={m: version(m) for m in ("pgax", "jax", "gymnax")},
         process_s=time.time() - (args.t0 or T_START),
