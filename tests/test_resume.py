@@ -170,3 +170,19 @@ def test_identity_ignores_config_fields_newer_than_the_checkpoint(tmp_path):
                             {"algo": "ppo", "config": {"learning_rate": 0.01}})
     with pytest.raises(CheckpointError, match="its algo is 'ppo'"):
         load_training_state(path, {"state": state}, {"algo": "a2c", "config": {}})
+
+
+def test_atomic_writes_replace_whole_files_with_the_usual_permissions(tmp_path):
+    import os
+    import stat
+
+    from pgax.io.files import write_atomic
+
+    path = tmp_path / "results.json"
+    write_atomic(path, b"first")
+    write_atomic(path, b"second")
+    assert path.read_bytes() == b"second"
+    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]  # no temporary left over
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask  # not mkstemp's 0600
