@@ -80,3 +80,19 @@ def test_train_command_writes_results_metrics_and_the_curve(tmp_path):
     assert results["config"]["num_envs"] == 4 and results["config"]["rollout_length"] == 32
     assert (tmp_path / "metrics.csv").read_text().startswith("steps,run,")
     assert (tmp_path / "learning_curve.png").read_bytes().startswith(b"\x89PNG")
+
+
+def test_an_interrupted_train_says_where_its_checkpoint_is(tmp_path, monkeypatch, capsys):
+    from pgax import cli
+
+    def interrupted(config):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "run_train", interrupted)
+    monkeypatch.setattr(cli, "choose_xla_cores", lambda config: None)
+    args = ["train", "ppo", "--out", str(tmp_path)]
+    assert main(args) == 130
+    assert "no checkpoint had been written yet" in capsys.readouterr().err
+    (tmp_path / "checkpoint.safetensors").write_bytes(b"")
+    assert main(args) == 130
+    assert f"the last checkpoint is in {tmp_path}" in capsys.readouterr().err

@@ -153,14 +153,19 @@ class Train:
         return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
 
 
+def train_out(config: Train) -> Path:
+    """--out, or runs/ALGO-ENV."""
+    default = Path("runs") / f"{config.algo}-{config.env.replace('/', '-').replace(':', '-')}"
+    return config.out if config.out is not None else default
+
+
 def run_train(config: Train) -> dict:
     from rich.console import Console
     from rich.table import Table
 
     from pgax.api import train
 
-    default_out = Path("runs") / f"{config.algo}-{config.env.replace('/', '-').replace(':', '-')}"
-    out = config.out if config.out is not None else default_out
+    out = train_out(config)
     run = train(config.algo, config.env, config.steps, config.seeds, seed=config.seed,
                 evals=config.evals, eval_episodes=config.eval_episodes,
                 greedy_eval=config.greedy_eval,
@@ -357,6 +362,7 @@ def choose_xla_cores(config: Train) -> int | None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `pgax` command; returns the process exit status."""
+    config = None
     try:
         config = tyro.extras.subcommand_cli_from_dict(
             COMMANDS, args=argv, prog="pgax",
@@ -372,6 +378,16 @@ def main(argv: list[str] | None = None) -> int:
     except PgaxError as error:
         print(f"pgax: error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        where = ""
+        if isinstance(config, Train):
+            out = train_out(config)
+            where = (f"; the last checkpoint is in {out}, and the same command with --resume "
+                     "carries on from it" if (out / "checkpoint.safetensors").is_file() else
+                     "; no checkpoint had been written yet (the first comes with the first "
+                     "evaluation)")
+        print(f"pgax: interrupted{where}.", file=sys.stderr)
+        return 130
     return 0
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -33,9 +34,11 @@ def learning_curve(run, path: Path) -> None:
     train = run.metrics.get("episode_return")
     if train is not None and np.isfinite(train).any():
         steps = np.arange(1, train.shape[0] + 1) * run.config.steps_per_iteration
-        with np.errstate(all="ignore"):
-            axis.plot(steps, np.nanmean(train, axis=1), lw=1, alpha=0.7,
-                      label="training episodes (sampled actions)")
+        with warnings.catch_warnings():  # an iteration in which no episode ended is NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            per_iteration = np.nanmean(train, axis=1)
+        axis.plot(steps, per_iteration, lw=1, alpha=0.7,
+                  label="training episodes (sampled actions)")
     axis.set_xlabel("environment steps per run")
     axis.set_ylabel("episode return")
     axis.set_title(f"{run.algo} on {run.env}")
