@@ -237,7 +237,7 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
           on_eval: Callable[[int, np.ndarray], object] | None = None, greedy_eval: bool = True,
           initial_params=None, reference_params=None, preset: str | None = None,
           vectorization: str = "serial", checkpoint=None, resume: bool = False,
-          **overrides) -> Run:
+          tensorboard=None, **overrides) -> Run:
     """Train `algo` ("ppo", "a2c", "reinforce") on `env` for `steps` environment steps per run.
 
     `seeds` independent runs (keys split from `seed`) are vmapped; `sweep={"learning_rate":
@@ -267,6 +267,9 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     host run keeps its agent state (parameters, optimiser, normalisation) and step count but
     starts fresh episodes, since Gymnasium environments cannot be saved without pickle. A
     checkpoint written by a run with other arguments is refused (CheckpointError).
+    `tensorboard` (a directory) gets TensorBoard event files as training goes
+    (pgax.io.tensorboard): a compiled run's metrics averaged over runs and per run, a host
+    run's in one subdirectory per seed (run_0, run_1, ...).
     """
     started = time.perf_counter()
     if resume and checkpoint is None:
@@ -289,7 +292,7 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                 f"{env!r} is stepped on the host, one run at a time.")
         return _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress,
                            stop_at_return, config, on_eval, greedy_eval, vectorization,
-                           started, checkpoint_path, resume)
+                           started, checkpoint_path, resume, tensorboard)
     runner, env_name = make_runner(algo, env, config)
     config = runner.config
     iterations = _check_steps(steps, config.steps_per_iteration)
@@ -401,7 +404,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     compile_s = time.perf_counter() - compile_started + earlier["compile_s"]
 
     train_started = time.perf_counter()
-    with _TrainingProgress(chunks * per_chunk, f"{algo} {env_name}", progress) as bar:
+    log = _tensorboard_log(tensorboard, config.steps_per_iteration, runs)
+    with log, _TrainingProgress(chunks * per_chunk, f"{algo} {env_name}", progress) as bar:
         if first:
             bar.update(first * per_chunk, runs, float(eval_returns[-1].mean()),
                        earlier["train_s"])
@@ -415,6 +419,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
             pieces.append(metrics)
             eval_steps.append(done)
             eval_returns.append(returns)
+            log.iterations(index * chunk, metrics)
+            log.evaluation(done, returns)
             solved = stop_at_return is not None and returns.mean() >= stop_at_return
             if solved:
                 solved_at = time.perf_counter() - started
@@ -445,6 +451,33 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
 
 
 CHECKPOINT_NAME = "checkpoint.safetensors"
+
+
+class _NoLog:
+    """What a run without `tensorboard=` logs to: nothing."""
+
+    def iterations(self, first, metrics):
+        pass
+
+    def evaluation(self, step, returns):
+        pass
+
+    def close(self):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _tensorboard_log(directory, steps_per_iteration: int, runs: int):
+    if directory is None:
+        return _NoLog()
+    from pgax.io.tensorboard import TensorBoardLog
+
+    return TensorBoardLog(directory, steps_per_iteration, runs)
 
 
 def _save_checkpoint(path, states: dict, pieces: list, eval_steps, eval_returns,
@@ -525,7 +558,7 @@ def _check_agent_fits(config: ActorCriticConfig, algo: str, spec, shape, name: s
 
 def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, stop_at_return,
                 config, on_eval, greedy_eval, vectorization, started, checkpoint_path=None,
-                resume=False) -> Run:
+                resume=False, tensorboard=None) -> Run:
     """pgax.train on the host runner: each seed its own environments, one after another."""
     from pgax.envs.host import action_spec_of, make_host
     from pgax.runners.host import HostRunner
@@ -558,6 +591,9 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
             eval_envs = make_host(env, eval_episodes, seed=env_seed + 500,
                                   vectorization=vectorization)
             env_name = train_envs.name
+            log = _tensorboard_log(None if tensorboard is None or first == iterations
+                                   else Path(tensorboard) / f"run_{run}",
+                                   config.steps_per_iteration, 1)
             try:
                 spec = action_spec_of(train_envs.action_space, env_name)
                 if config.action_bounds == "tanh" and not spec.discrete:
@@ -592,6 +628,7 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
                                                  if finished else np.nan)
                     metrics["episodes"] = float(len(finished))
                     rows.append(metrics)
+                    log.iterations(index, {k: [v] for k, v in metrics.items()})
                     train_s += time.perf_counter() - began
                     done = (index + 1) * config.steps_per_iteration
                     if (index + 1) % chunk == 0:
@@ -601,6 +638,7 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
                         evaluated = runner.evaluate(state.agent, eval_envs, greedy=greedy_eval,
                                                     rng=rng)
                         returns.append(evaluated)
+                        log.evaluation(done, evaluated[None])
                         solved = (stop_at_return is not None and seeds == 1
                                   and evaluated.mean() >= stop_at_return)
                         if solved:
@@ -624,6 +662,7 @@ def _train_host(algo, env, steps, seeds, seed, evals, eval_episodes, progress, s
             finally:
                 train_envs.close()
                 eval_envs.close()
+                log.close()
             all_metrics.append(rows)
             all_returns.append(np.stack(returns))
             states.append(state.agent)

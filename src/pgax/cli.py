@@ -91,6 +91,9 @@ class Train:
     """carry on from --out's checkpoint.safetensors, with the same arguments: a compiled run
     ends exactly as an uninterrupted one; a host run keeps its agent and step count and starts
     fresh episodes"""
+    tensorboard: bool = True
+    """write TensorBoard event files to --out/tensorboard as training goes
+    (tensorboard --logdir DIR)"""
     evals: int = 10
     """evaluations during training (each after a compiled chunk of training)"""
     eval_episodes: int = 16
@@ -171,6 +174,7 @@ def run_train(config: Train) -> dict:
                 greedy_eval=config.greedy_eval,
                 preset=None if config.preset == "auto" else config.preset,
                 vectorization=config.vectorization, checkpoint=out, resume=config.resume,
+                tensorboard=out / "tensorboard" if config.tensorboard else None,
                 progress=config.progress, **config.overrides())
     run.save(out)
     summary = run.summary()
@@ -187,7 +191,8 @@ def run_train(config: Train) -> dict:
         f"compile {summary['compile_s']:.1f} s, train {summary['train_s']:.1f} s, "
         f"{summary['steps_per_second']:,.0f} steps/s over all runs, wall clock "
         f"{summary['wall_clock_s']:.1f} s; wrote {out}/results.json, metrics.csv, "
-        "learning_curve.png, agent.safetensors, checkpoint.safetensors")
+        "learning_curve.png, agent.safetensors, checkpoint.safetensors"
+        + (", tensorboard/" if config.tensorboard else ""))
     return summary
 
 

@@ -1,0 +1,33 @@
+"""TensorBoard event files: written while training, and holding the run's own numbers."""
+
+import numpy as np
+import pytest
+
+from pgax import train
+from pgax.io.tensorboard import read_scalars
+
+
+def test_a_compiled_run_logs_its_metrics_and_evaluations(tmp_path):
+    run = train("ppo", "CartPole-v1", 4096, seeds=2, evals=2, eval_episodes=3, progress=False,
+                num_envs=4, rollout_length=32, tensorboard=tmp_path)
+    scalars = read_scalars(tmp_path)
+    steps, losses = zip(*scalars["train/policy_loss"], strict=True)
+    assert list(steps) == [128 * (i + 1) for i in range(32)]
+    np.testing.assert_allclose(losses, run.metrics["policy_loss"].mean(axis=1), rtol=1e-6)
+    per_run = [value for _, value in scalars["train_runs/policy_loss/run_1"]]
+    np.testing.assert_allclose(per_run, run.metrics["policy_loss"][:, 1], rtol=1e-6)
+    evals = scalars["eval/return_mean"]
+    assert [s for s, _ in evals] == list(run.eval_steps)
+    np.testing.assert_allclose([v for _, v in evals], run.eval_returns.mean(axis=(1, 2)),
+                               rtol=1e-6)
+    assert {"eval/return_std", "eval/return_run_0", "train/entropy"} <= set(scalars)
+
+
+def test_a_host_run_logs_one_directory_per_seed(tmp_path):
+    run = train("ppo", "gymnasium:CartPole-v1", 512, seeds=2, evals=2, eval_episodes=2,
+                progress=False, num_envs=4, rollout_length=32, tensorboard=tmp_path)
+    for seed in (0, 1):
+        scalars = read_scalars(tmp_path / f"run_{seed}")
+        assert [v for _, v in scalars["train/value_loss"]] == pytest.approx(
+            list(run.metrics["value_loss"][:, seed]), rel=1e-6)
+        assert [s for s, _ in scalars["eval/return_mean"]] == [256, 512]
