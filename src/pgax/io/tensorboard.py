@@ -20,40 +20,51 @@ import numpy as np
 
 
 class TensorBoardLog:
-    """Writes a run's metrics to `directory` as they arrive; `close()` flushes them."""
+    """Writes a run's metrics to `directory` as they arrive; `close()` flushes them.
+
+    Each step's scalars go out as one event (one Summary holding every tag): a
+    `SummaryWriter.add_scalar` per tag, per run, per update cost a CartPole PPO run of three
+    seeds 45 % of its training time."""
 
     def __init__(self, directory, steps_per_iteration: int, runs: int):
-        from tensorboardX import SummaryWriter
+        from tensorboardX.writer import FileWriter
 
         self.directory = Path(directory)
-        self.writer = SummaryWriter(str(self.directory))
+        self.writer = FileWriter(str(self.directory), max_queue=1000)
         self.steps_per_iteration = steps_per_iteration
         self.runs = runs
 
+    def _write(self, step: int, scalars: list[tuple[str, float]]) -> None:
+        from tensorboardX.proto.summary_pb2 import Summary
+
+        values = [Summary.Value(tag=tag, simple_value=value) for tag, value in scalars
+                  if math.isfinite(value)]  # NaN: an iteration in which no episode ended
+        if values:
+            self.writer.add_summary(Summary(value=values), step)
+
     def iterations(self, first: int, metrics: dict) -> None:
-        """Metrics [iterations, runs] of iterations first, first + 1, ...; NaN (an iteration
-        in which no episode ended) is skipped."""
-        for name, values in metrics.items():
-            values = np.asarray(values, np.float64).reshape(len(values), -1)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)
-                means = np.nanmean(values, axis=1)
-            for offset, row in enumerate(values):
-                step = (first + offset + 1) * self.steps_per_iteration
-                if math.isfinite(means[offset]):
-                    self.writer.add_scalar(f"train/{name}", means[offset], step)
-                if self.runs > 1:
-                    for run, value in enumerate(row):
-                        if math.isfinite(value):
-                            self.writer.add_scalar(f"train_runs/{name}/run_{run}", value, step)
+        """Metrics [iterations, runs] of iterations first, first + 1, ..."""
+        names = list(metrics)
+        table = np.stack([np.asarray(metrics[n], np.float64).reshape(len(metrics[n]), -1)
+                          for n in names], axis=1)  # [iterations, metrics, runs]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            means = np.nanmean(table, axis=2).tolist()
+        rows = table.tolist()
+        for offset in range(len(rows)):
+            scalars = [(f"train/{name}", means[offset][i]) for i, name in enumerate(names)]
+            if self.runs > 1:
+                scalars += [(f"train_runs/{name}/run_{run}", value)
+                            for i, name in enumerate(names)
+                            for run, value in enumerate(rows[offset][i])]
+            self._write((first + offset + 1) * self.steps_per_iteration, scalars)
 
     def evaluation(self, step: int, returns) -> None:
         """Evaluation returns [runs, episodes] after `step` environment steps per run."""
         per_run = np.asarray(returns, np.float64).reshape(self.runs, -1).mean(axis=1)
-        self.writer.add_scalar("eval/return_mean", per_run.mean(), step)
-        self.writer.add_scalar("eval/return_std", per_run.std(), step)
-        for run, value in enumerate(per_run):
-            self.writer.add_scalar(f"eval/return_run_{run}", value, step)
+        self._write(step, [("eval/return_mean", float(per_run.mean())),
+                           ("eval/return_std", float(per_run.std()))]
+                    + [(f"eval/return_run_{run}", float(v)) for run, v in enumerate(per_run)])
         self.writer.flush()
 
     def close(self) -> None:
