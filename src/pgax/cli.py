@@ -55,8 +55,9 @@ class Solve:
 class Train:
     """Train a deep agent: on a JAX-native environment the whole loop is compiled and seeds are
     vmapped; on a Gymnasium/envpool environment only its stepping runs in Python. Writes
-    results.json, metrics.csv, learning_curve.png and agent.safetensors to --out and prints a
-    table; checkpoint.safetensors there after every evaluation lets --resume carry on. XLA
+    results.json, metrics.csv, learning_curve.png, agent.safetensors and TensorBoard events
+    (tensorboard/) to --out and prints a table; checkpoint.safetensors there after every
+    evaluation lets --resume carry on. XLA
     runs on one core for an MLP agent that is one program at a time (a host run, or one
     compiled seed), and on every core when compiled seeds are vmapped, one device each, or
     the torso is a CNN: the faster choice each way (PGAX_XLA_CORES=N decides instead).
