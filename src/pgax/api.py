@@ -386,7 +386,7 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     if resume:  # checked before compiling, so that a wrong checkpoint is refused at once
         from pgax.io.checkpoint import load_training_state
 
-        real_runs = jax.tree.map(lambda x: x[:runs], state)  # saved without the padding
+        real_runs = jax.tree.map(lambda x: np.asarray(x)[:runs], state)  # saved unpadded
         loaded, history, description = load_training_state(
             checkpoint_path, {"state": real_runs}, identity)
         state = jax.tree.map(lambda x: _pad_runs(jnp.asarray(x), lanes), loaded["state"])
@@ -426,8 +426,10 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                 solved_at = time.perf_counter() - started
             trained = time.perf_counter() - train_started + earlier["train_s"]
             if checkpoint_path is not None:
-                _save_checkpoint(checkpoint_path, {"state": jax.tree.map(lambda x: x[:runs],
-                                                                         state)},
+                # To the host first: slicing the sharded device arrays compiled and ran a
+                # gather per leaf, ~0.5 s of a 5 s CartPole run.
+                _save_checkpoint(checkpoint_path, {"state": jax.tree.map(
+                                     lambda x: np.asarray(x)[:runs], state)},
                                  pieces, eval_steps, eval_returns, identity, {
                                      "chunks": index + 1, "steps": done,
                                      "finished": solved or index + 1 == chunks,
