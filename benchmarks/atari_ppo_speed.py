@@ -12,10 +12,15 @@ import time
 
 import jax
 
-from pgax import presets
-from pgax.agents import ActorCriticAgent, make_config
-from pgax.envs.host import action_spec_of, make_host
-from pgax.runners.host import HostRunner
+import pgax.process
+
+# Before pgax.envs.host, whose import of gymnax starts JAX's backend.
+pgax.process.configure()  # XLA flags, PGAX_XLA_CORES, compilation cache (pgax.process)
+
+from pgax import presets  # noqa: E402
+from pgax.agents import ActorCriticAgent, make_config  # noqa: E402
+from pgax.envs.host import action_spec_of, make_host  # noqa: E402
+from pgax.runners.host import HostRunner  # noqa: E402
 
 
 def main():

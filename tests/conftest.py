@@ -7,9 +7,12 @@ import jax
 import pytest
 from hypothesis import settings
 
-# Imported here, before any test module imports gymnax (which starts JAX's backend): pgax's
-# XLA flags (one CPU device per core) then apply, and the tests run the multi-device paths.
-import pgax  # noqa: F401
+import pgax.process
+
+# Applied here, before any test module imports gymnax (which starts JAX's backend): pgax's XLA
+# flags (one CPU device per core) then apply, and the tests run the multi-device paths. The
+# suite's own compilation cache is set below.
+pgax.process.configure(compilation_cache=False)
 
 # A second run of the suite reuses compiled programs instead of compiling them again.
 _CACHE = Path(os.environ.get("PGAX_TEST_JAX_CACHE", Path(__file__).parent.parent / ".jax_cache"))

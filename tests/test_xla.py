@@ -1,5 +1,5 @@
-"""pgax's XLA start-up settings (pgax/_xla.py), each checked in a fresh interpreter, because XLA
-reads them only when its backend starts."""
+"""pgax's XLA start-up settings (pgax.process.configure, pgax._xla.use_cores), each checked in a
+fresh interpreter, because XLA reads them only when its backend starts."""
 
 import json
 import os
@@ -10,7 +10,9 @@ import pytest
 
 PROBE = """
 import json, os
-import pgax, jax
+import pgax
+pgax.process.configure(compilation_cache=False)
+import jax
 threads = [int(t) for t in os.listdir("/proc/self/task")]
 print(json.dumps({"devices": len(jax.devices()),
                   "affinity": min(len(os.sched_getaffinity(t)) for t in threads),
@@ -31,7 +33,7 @@ needs_affinity = pytest.mark.skipif(not hasattr(os, "sched_getaffinity"),
 
 
 @needs_affinity
-def test_by_default_there_is_one_cpu_device_per_usable_core():
+def test_configure_makes_one_cpu_device_per_usable_core():
     found, _ = probe(PGAX_XLA_CORES="")
     cores = len(os.sched_getaffinity(0))
     assert found["devices"] == cores
@@ -39,7 +41,7 @@ def test_by_default_there_is_one_cpu_device_per_usable_core():
 
 
 @needs_affinity
-def test_xla_cores_starts_the_backend_on_one_core_and_gives_every_thread_its_cores_back():
+def test_xla_cores_makes_configure_start_the_backend_on_one_core_and_restore_affinity():
     found, _ = probe(PGAX_XLA_CORES="1")
     assert found["devices"] == 1
     assert found["threads"] > 1  # XLA's own threads are among those checked
@@ -75,19 +77,21 @@ print(json.dumps([before, xla_bridge.backends_are_initialized(), callable(pgax.t
     assert found == [False, True, True]
 
 
-def test_the_id_lists_read_before_jax_starts_match_the_registries():
-    import gymnax
-
-    from pgax import _env_ids, api, envs
-
-    assert set(_env_ids.PGAX_IDS) == set(envs.REGISTRY)
-    assert set(_env_ids.gymnax_builtin_ids()) == set(gymnax.registered_envs)
-    compiled = set(envs.REGISTRY) | set(gymnax.registered_envs)
-    for env in ("CartPole-v1", "Breakout-MinAtar", "ShortCorridor", "HalfCheetah-v5",
-                "ALE/Pong-v5"):
-        assert _env_ids.runs_on_host(env) == (env not in compiled) == api.runs_on_host(env)
-    for env in ("envpool:HalfCheetah-v5", "gymnasium:CartPole-v1"):
-        assert _env_ids.runs_on_host(env) and api.runs_on_host(env)
+@needs_affinity
+def test_use_cores_starts_the_backend_on_that_many_cores_and_then_refuses_with_a_warning():
+    found = run_python("""
+import json, os, warnings
+from pgax import _xla
+first = _xla.use_cores(1)
+import jax
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    again = _xla.use_cores(2)
+    quiet = _xla.use_cores(2, warn=False)
+print(json.dumps([first, again, quiet, len(jax.devices()), len(caught),
+                  len(os.sched_getaffinity(0))]))
+""")
+    assert found == [True, False, False, 1, 1, len(os.sched_getaffinity(0))]
 
 
 @needs_affinity
@@ -101,6 +105,8 @@ def test_the_id_lists_read_before_jax_starts_match_the_registries():
 def test_the_cli_starts_xla_on_one_core_unless_seeds_run_side_by_side(env, seeds, chosen):
     found = run_python(f"""
 import json, os
+import pgax
+pgax.process.configure(compilation_cache=False)
 from pgax.cli import Train, choose_xla_cores
 chosen = choose_xla_cores(Train(algo="ppo", env={env!r}, seeds={seeds}))
 import jax
@@ -114,6 +120,8 @@ print(json.dumps([chosen, len(jax.devices()), len(os.sched_getaffinity(0))]))
 def test_the_users_xla_cores_wins_over_the_clis_choice():
     found = run_python("""
 import json, os
+import pgax
+pgax.process.configure(compilation_cache=False)
 from pgax.cli import Train, choose_xla_cores
 chosen = choose_xla_cores(Train(algo="ppo", env="HalfCheetah-v5", seeds=1))
 import jax

@@ -22,6 +22,8 @@ from _report import finish  # noqa: E402  (benchmarks/anchors, stdlib only)
 import pgax  # noqa: E402
 from pgax.nets.networks import count_parameters  # noqa: E402
 
+pgax.process.configure()  # XLA flags, PGAX_XLA_CORES, compilation cache (pgax.process)
+
 NET = dict(hidden_sizes=(64, 64), activation="tanh", shared_torso=False)
 CASES = {
     # algo, env, overrides

@@ -9,7 +9,7 @@ bonus, value coefficient 0.5, gradient norm 0.5, separate 64-64 tanh actor and c
 learned state-independent ln σ starting at 0, no observation or reward normalisation.
 Steps/s is `Run.steps_per_second`: rollouts and updates, compilation and evaluation excluded
 (compile_s is reported apart); SB3's figure is `model.learn`, whose only extra is its setup.
-PGAX_XLA_CORES=1 in its environment starts XLA on one core (see pgax/_xla.py).
+PGAX_XLA_CORES=1 in its environment starts XLA on one core (pgax.process.configure).
 """
 
 import time
@@ -23,6 +23,8 @@ from importlib.metadata import version  # noqa: E402
 from _report import finish  # noqa: E402  (benchmarks/anchors, stdlib only)
 
 import pgax  # noqa: E402
+
+pgax.process.configure()  # XLA flags, PGAX_XLA_CORES, compilation cache (pgax.process)
 
 SB3_DEFAULTS = dict(num_envs=1, rollout_length=2048, epochs=10, minibatches=32,
                     learning_rate=3e-4, anneal_lr=False, gamma=0.99, gae_lambda=0.95,

@@ -32,6 +32,8 @@ from _report import finish  # noqa: E402  (benchmarks/anchors, stdlib only)
 
 import pgax  # noqa: E402
 
+pgax.process.configure()  # XLA flags, PGAX_XLA_CORES, compilation cache (pgax.process)
+
 
 def parse_args():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])

@@ -9,6 +9,10 @@ REINFORCE, one-step actor-critic, hill climbing, ES); `pgax.agents` the deep age
 REINFORCE with a learned baseline) on one shared actor-critic path; `pgax.runners` the compiled
 runner; `pgax.train` the one-call entry point; `pgax.experiments` the lecture's and the
 textbook's figures, reproducible by name.
+
+Importing pgax changes nothing global, and its submodules load on first use.
+`pgax.process.configure()` (also `pgax.configure_process`) applies pgax's tuned XLA flags,
+core choice, compilation cache and deferred imports, when a program asks for them.
 """
 
 from __future__ import annotations
@@ -17,23 +21,18 @@ import importlib
 from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING
 
-# First: XLA's flags (read when JAX starts its backend) and a deferred import of seaborn,
-# which gymnax loads for its Pong renderer only (~0.7 s). Everything else is imported on first
-# use, because importing gymnax starts JAX's backend: `pgax.cli` parses its arguments, and may
-# choose how many cores XLA gets (pgax._xla.use_cores), before that happens.
-from pgax import (
-    _lazy,  # noqa: F401
-    _xla,  # noqa: F401
-    errors,
-)
+# Everything but the errors is imported on first use (PEP 562): importing gymnax starts JAX's
+# backend, and a program may first choose XLA's flags and cores (pgax.process.configure).
+from pgax import errors
 from pgax.errors import CheckpointError, ConfigError, TrainingError
 
 if TYPE_CHECKING:
-    from pgax import agents, core, envs, learners, mdp, nets, runners
+    from pgax import agents, core, env_ids, envs, learners, mdp, nets, process, runners
     from pgax.api import Run, load_agent, train
+    from pgax.process import configure as configure_process
 
-_SUBMODULES = ("agents", "api", "core", "envs", "experiments", "io", "learners", "mdp", "nets",
-               "presets", "runners")
+_SUBMODULES = ("agents", "api", "core", "env_ids", "envs", "experiments", "io", "learners", "mdp",
+               "nets", "presets", "process", "runners")
 _FROM_API = ("Run", "load_agent", "train")
 
 try:
@@ -42,8 +41,8 @@ except PackageNotFoundError:  # running from a source tree that was never instal
     __version__ = "0.0.0+unknown"
 
 __all__ = ["CheckpointError", "ConfigError", "Run", "TrainingError", "__version__", "agents",
-           "core", "envs", "errors", "learners", "load_agent", "mdp", "nets", "runners",
-           "train"]
+           "configure_process", "core", "env_ids", "envs", "errors", "learners", "load_agent",
+           "mdp", "nets", "process", "runners", "train"]
 
 
 def __getattr__(name: str):
@@ -51,6 +50,8 @@ def __getattr__(name: str):
         return importlib.import_module(f"pgax.{name}")
     if name in _FROM_API:
         return getattr(importlib.import_module("pgax.api"), name)
+    if name == "configure_process":
+        return importlib.import_module("pgax.process").configure
     raise AttributeError(f"module 'pgax' has no attribute {name!r}")
 
 

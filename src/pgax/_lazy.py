@@ -1,10 +1,17 @@
-"""Deferred imports of heavy modules, so `import pgax` and a first training run start fast.
+"""Deferred imports of heavy modules, so that a first training run starts fast.
 
-`lazy_module("seaborn")` puts a stand-in module in `sys.modules`; the real import runs on the
-first attribute access and the stand-in then forwards to the real module. gymnax imports
-seaborn at import time for its Pong renderer only, which costs about 0.7 s of every start.
-(importlib.util.LazyLoader cannot do this: the import statement itself touches `__spec__`,
-which makes LazyLoader load at once.)
+Importing this module changes nothing. Two tools:
+
+- `lazy_module(name)` returns a module object of pgax's own whose real import runs on the
+  first attribute access (pgax uses it for distrax). It is not put in `sys.modules`, so every
+  other importer of `name` gets the real module, imported as usual.
+- `defer_import(name)` puts a stand-in module in `sys.modules`, so that a *third-party*
+  `import name` is cheap until something touches the module; the real import runs on the
+  first attribute access and the stand-in then forwards to the real module. gymnax imports
+  seaborn at import time for its Pong renderer only, which costs about 0.7 s of a cold start
+  (BENCHMARKS.md); `pgax.process.configure(defer_seaborn=True)` is the only caller.
+  (importlib.util.LazyLoader cannot do this: the import statement itself touches
+  `__spec__`, which makes LazyLoader load at once.)
 """
 
 from __future__ import annotations
@@ -16,8 +23,19 @@ import types
 
 
 class _Deferred(types.ModuleType):
+    """A stand-in in `sys.modules` (see `defer_import`)."""
+
     def __getattr__(self, attribute):
         real = _load(self.__name__)
+        return getattr(real, attribute)
+
+
+class _Proxy(types.ModuleType):
+    """A module object of pgax's own, outside `sys.modules` (see `lazy_module`)."""
+
+    def __getattr__(self, attribute):
+        real = _load(self.__name__)
+        self.__dict__.update(real.__dict__)
         return getattr(real, attribute)
 
 
@@ -36,17 +54,26 @@ def _load(name: str):
 
 
 def lazy_module(name: str):
-    """`name`, imported on first use; the real module if it was imported already."""
+    """`name`, imported on first use; the real module if it was imported already, None if it
+    is not installed (using it then fails as its import would have)."""
     if name in sys.modules:
         return sys.modules[name]
-    spec = importlib.util.find_spec(name)
-    if spec is None:
-        return None  # absent: an import of it fails later exactly as it would have
+    if importlib.util.find_spec(name) is None:
+        return None
+    return _Proxy(name)
+
+
+def defer_import(name: str) -> bool:
+    """Put a stand-in for `name` in `sys.modules`, imported for real on first use. False (and
+    nothing changed) when `name` is imported already or is not installed."""
+    if name in sys.modules or importlib.util.find_spec(name) is None:
+        return False
     stand_in = _Deferred(name)
     stand_in.__spec__ = None  # the import statement then treats it as an initialised module
     sys.modules[name] = stand_in
-    return stand_in
+    return True
 
 
-# gymnax imports seaborn at import time for its Pong renderer only.
-lazy_module("seaborn")
+def is_stand_in(module) -> bool:
+    """Whether `module` is a stand-in of `defer_import` that has not loaded yet."""
+    return isinstance(module, _Deferred) and "__file__" not in module.__dict__

@@ -1,4 +1,6 @@
-"""XLA settings for pgax's workloads, applied when `pgax` is imported before JAX starts a backend.
+"""XLA settings for pgax's workloads: the implementation of `pgax.process.configure`.
+
+Importing this module changes nothing; `pgax.process.configure` (or `use_cores`) applies:
 
 - `--xla_backend_optimization_level=1`: LLVM's cheaper pipeline. Measured on the 2-core CI
   machine (BENCHMARKS.md): compiling PPO's training chunk takes ~35 % less time and the
@@ -11,18 +13,16 @@ Set PGAX_XLA_FLAGS to replace these defaults ("" keeps XLA's own); flags already
 XLA_FLAGS win. Nothing changes when JAX's backend is already running, because XLA reads its
 flags only when it starts.
 
-PGAX_XLA_CORES=N starts JAX's CPU backend (at import) with the process allowed on N
-cores only, then gives every thread its cores back. XLA sizes its thread pool, and the device
+`start_backend_on_cores(N)` starts JAX's CPU backend with the process allowed on N cores
+only, then gives every thread its cores back. XLA sizes its thread pool, and the device
 count above, by the cores it may use when it starts; no flag sets them. With N = 1, XLA runs
 each program's independent kernels one after another on one thread instead of handing them
 between cores. That is the better trade for the host runner's small updates (a PPO update of
-SB3's defaults on HalfCheetah-v5: 27 ms against 35–38 ms, BENCHMARKS.md) and the worse one
-for several compiled seeds, which run side by side on one device per core (8 CartPole PPO
-seeds: 210k against 370k steps/s); one compiled seed runs as fast or faster on one core.
-Environments and worker processes keep every core. `use_cores(N)` makes the same choice
-later, as long as the backend has not started: `import pgax` leaves it unstarted, and
-`pgax train` uses it to start XLA on one core unless the run vmaps several compiled seeds
-(pgax.cli.choose_xla_cores). PGAX_XLA_CORES, when set, wins.
+SB3's defaults on HalfCheetah-v5: 27 ms against 35–38 ms, BENCHMARKS.md) and for one compiled
+MLP seed (PPO 163k → 199k steps/s), and the worse one for several compiled seeds, which run
+side by side on one device per core (8 CartPole PPO seeds: 210k against 370k steps/s).
+Environments and worker processes keep every core. PGAX_XLA_CORES=N in the environment makes
+this choice for the user and wins over any choice a program makes (`use_cores`, `configure`).
 """
 
 from __future__ import annotations
@@ -39,8 +39,8 @@ def usable_cores() -> int:
 @functools.cache
 def requested_cores() -> int | None:
     """PGAX_XLA_CORES as a positive core count; None when unset, empty or invalid (an invalid
-    value is reported once, as a warning, not raised: it is read while `import pgax` runs,
-    where an exception would end the CLI with a traceback)."""
+    value is reported once, as a warning, not raised: it is read while the CLI starts, where
+    an exception would end it with a traceback)."""
     text = os.environ.get("PGAX_XLA_CORES", "").strip()
     if not text:
         return None
@@ -65,13 +65,8 @@ def default_flags(cores: int | None = None) -> str:
 
 def apply_default_flags(cores: int | None = None) -> str:
     """Add pgax's defaults to XLA_FLAGS unless set there already; returns the flags in force."""
-    try:
-        from jax._src import xla_bridge
-
-        if xla_bridge.backends_are_initialized():
-            return os.environ.get("XLA_FLAGS", "")
-    except (ImportError, AttributeError):  # a JAX without this helper: assume not started
-        pass
+    if backend_running():
+        return os.environ.get("XLA_FLAGS", "")
     wanted = os.environ.get("PGAX_XLA_FLAGS", default_flags(cores)).split()
     present = [flag for flag in os.environ.get("XLA_FLAGS", "").split()
                if flag not in _added]  # pgax's own earlier defaults give way to the new ones
@@ -92,9 +87,7 @@ def start_backend_on_cores(cores: int) -> bool:
     platform cannot restrict affinity."""
     if not hasattr(os, "sched_setaffinity"):
         return False
-    from jax._src import xla_bridge
-
-    if xla_bridge.backends_are_initialized():
+    if backend_running():
         return False
     allowed = os.sched_getaffinity(0)
     os.sched_setaffinity(0, set(sorted(allowed)[:cores]))
@@ -120,15 +113,29 @@ def _thread_ids() -> list[int]:
         return [0]
 
 
-def use_cores(cores: int, warn: bool = True) -> bool:
-    """Start JAX's backend on `cores` cores now, with pgax's default flags for that many, unless
-    it is running already (False; a warning unless `warn` is False) or PGAX_XLA_CORES chose
-    for the user (False)."""
-    from jax._src import xla_bridge
+def backend_running() -> bool:
+    """Whether JAX's backend has started (False for a JAX without the helper that tells)."""
+    try:
+        from jax._src import xla_bridge
 
-    if requested_cores() is not None:
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):
         return False
-    if xla_bridge.backends_are_initialized():
+
+
+def use_cores(cores: int, warn: bool = True) -> bool:
+    """Start JAX's backend on `cores` cores now, with pgax's default flags for that many.
+
+    False, with nothing changed, when the backend is running already (with a warning unless
+    `warn` is False); False too when PGAX_XLA_CORES is set, whose choice is applied instead.
+    """
+    requested = requested_cores()
+    if requested is not None:  # the user's choice wins; it needs no warning
+        if not backend_running():
+            apply_default_flags(requested)
+            start_backend_on_cores(requested)
+        return False
+    if backend_running():
         if warn:
             warnings.warn(f"JAX's backend is already running, so XLA keeps its cores instead of "
                           f"{cores}; call use_cores before anything else from pgax or JAX runs.",
@@ -136,9 +143,3 @@ def use_cores(cores: int, warn: bool = True) -> bool:
         return False
     apply_default_flags(cores)
     return start_backend_on_cores(cores)
-
-
-_cores = requested_cores()
-apply_default_flags(_cores)
-if _cores is not None:
-    start_backend_on_cores(_cores)

@@ -28,6 +28,7 @@ value coefficient 0.25; Mnih et al. 2016, SB3 zoo).
 
 from __future__ import annotations
 
+from pgax.env_ids import parse
 from pgax.errors import ConfigError
 
 FAMILIES = ("classic", "mujoco", "atari", "minatar", "none")
@@ -70,7 +71,7 @@ def family(env) -> str:
     for an id it does not recognise or an environment given as an object."""
     if not isinstance(env, str):
         return "none"
-    name = env.split(":", 1)[1] if env.startswith(("envpool:", "gymnasium:")) else env
+    name = parse(env).name
     if name.startswith("ALE/") or name.endswith("NoFrameskip-v4"):
         return "atari"
     if name.endswith("-MinAtar"):

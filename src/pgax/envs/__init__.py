@@ -40,8 +40,8 @@ REGISTRY: dict[str, Callable[..., object]] = {
     "ContinuousBandit": ContinuousBandit,
     "MemoryChain": MemoryChain,
 }
-# pgax._env_ids.PGAX_IDS lists these ids for the CLI, which needs them before JAX starts
-# (tests/test_xla.py keeps the two in step).
+# pgax.env_ids.PGAX_IDS lists these ids for routing before JAX starts (pgax.env_ids.parse);
+# tests/test_env_ids.py keeps the two in step.
 
 
 def make(name: str, **kwargs):

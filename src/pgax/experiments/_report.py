@@ -54,12 +54,11 @@ def plot_curves(axis, curves: list[Curve], xlabel: str, ylabel: str, title: str)
 
 
 def new_figure(columns: int = 1, width: float = 6.4, height: float = 4.2):
-    import matplotlib
+    """A Figure (Agg canvas, outside pyplot) with `columns` axes side by side."""
+    from pgax.io import plots
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axes = plt.subplots(1, columns, figsize=(width * columns, height), squeeze=False)
+    figure = plots.new_figure((width * columns, height))
+    axes = figure.subplots(1, columns, squeeze=False)
     return figure, list(axes[0])
 
 
@@ -94,8 +93,4 @@ def finish(name: str, out: Path | None, curves: list[Curve], figure, extras: dic
         save_figure(figure, out / f"{name}.png")
         console.print(f"wrote {out / (name + '.png')}, {out / 'curves.csv'}, "
                       f"{out / 'summary.json'}")
-    else:
-        import matplotlib.pyplot as plt
-
-        plt.close(figure)
     return summary

@@ -58,10 +58,15 @@ def write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence]) -> No
 
 
 def save_figure(figure, path: Path, dpi: int = 120) -> None:
-    """Render a matplotlib figure to PNG in memory, write it atomically, and close it."""
-    import matplotlib.pyplot as plt
+    """Render a matplotlib figure to PNG in memory and write it atomically.
+
+    A figure of `pgax.io.plots.new_figure` belongs to nobody else; one that pyplot made is
+    also closed, so that pyplot lets it go."""
+    import sys
 
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
-    plt.close(figure)
+    pyplot = sys.modules.get("matplotlib.pyplot")  # never imported here: that picks a backend
+    if pyplot is not None:
+        pyplot.close(figure)
     write_atomic(path, buffer.getvalue())

@@ -1,4 +1,5 @@
-"""Plots of training runs (matplotlib, Agg backend, written atomically)."""
+"""Plots of training runs, drawn on matplotlib `Figure` objects with the Agg canvas and written
+atomically; matplotlib's global backend and pyplot's figure list are left alone."""
 
 from __future__ import annotations
 
@@ -16,16 +17,23 @@ def mean_and_band(values: np.ndarray):
     return mean, mean - 1.96 * se, mean + 1.96 * se
 
 
+def new_figure(figsize: tuple[float, float] = (6.4, 4.0)):
+    """A matplotlib Figure drawn by the Agg canvas, outside pyplot (nothing global changes,
+    and nothing needs closing: the figure is freed with its last reference)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=figsize)
+    FigureCanvasAgg(figure)
+    return figure
+
+
 def learning_curve(run, path: Path) -> None:
     """Evaluation return (mean over seeds, 95 % band) and training episode return vs steps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from pgax.io.files import save_figure
 
-    figure, axis = plt.subplots(figsize=(6.4, 4.0))
+    figure = new_figure((6.4, 4.0))
+    axis = figure.subplots()
     per_run_eval = run.eval_returns.mean(axis=-1)  # [evals, runs]
     mean, low, high = mean_and_band(per_run_eval)
     policy = "greedy" if run.greedy_eval else "stochastic"

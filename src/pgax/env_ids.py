@@ -1,0 +1,99 @@
+"""Where an environment id goes, decided without importing gymnax or JAX.
+
+    pgax.env_ids.parse("CartPole-v1")        # EnvId(source='gymnax', name='CartPole-v1')
+    pgax.env_ids.parse("envpool:Hopper-v5")  # EnvId(source='envpool', name='Hopper-v5')
+    pgax.env_ids.parse("HalfCheetah-v5").on_host   # True: stepped in Python
+
+Importing gymnax starts JAX's backend, and a program may want to choose XLA's flags and
+cores after reading the id but before that (`pgax.process.configure`), so the ids of pgax's
+own environments and gymnax's built-in ones are listed here as data. Tests check that
+PGAX_IDS equals `pgax.envs.REGISTRY` and GYMNAX_IDS the installed gymnax's
+`registered_envs`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from typing import Literal
+
+from pgax.errors import ConfigError
+
+__all__ = ["GYMNAX_IDS", "PGAX_IDS", "EnvId", "parse"]
+
+PGAX_IDS = ("GaussianBandit", "ContextualBandit", "ShortCorridor", "ShortCorridor-observed",
+            "AliasedGridworld", "AliasedGridworld-observed", "RockPaperScissors",
+            "RockPaperScissors-exploiter", "RockPaperScissors-self_play", "ContinuousBandit",
+            "MemoryChain")
+
+# gymnax 1.x's built-in environments (gymnax/registration.py, `_BUILTIN_ENV_IDS`).
+GYMNAX_IDS = ("CartPole-v1", "Pendulum-v1", "Acrobot-v1", "MountainCar-v0",
+              "MountainCarContinuous-v0", "Snake-misc", "Asterix-MinAtar", "Breakout-MinAtar",
+              "Freeway-MinAtar", "Seaquest-MinAtar", "SpaceInvaders-MinAtar", "Catch-bsuite",
+              "DeepSea-bsuite", "MemoryChain-bsuite", "UmbrellaChain-bsuite",
+              "DiscountingChain-bsuite", "MNISTBandit-bsuite", "SimpleBandit-bsuite",
+              "FourRooms-misc", "MetaMaze-misc", "PointRobot-misc", "BernoulliBandit-misc",
+              "GaussianBandit-misc", "Reacher-misc", "Swimmer-misc", "Pong-misc",
+              "FrozenLake-misc")
+
+Source = Literal["pgax", "gymnax", "gymnasium", "envpool", "factory", "pair"]
+_ON_HOST = frozenset({"gymnasium", "envpool", "factory"})
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvId:
+    """Where an environment comes from, and its name there.
+
+    source: "pgax" (pgax.envs.REGISTRY), "gymnax" (gymnax's registry), "gymnasium" (a
+    Gymnasium id; a host runner may still step it through envpool where envpool has the
+    task), "envpool" (an "envpool:" id), "factory" (a function returning a gymnasium.Env),
+    "pair" (an (env, params) pair of a JAX environment). name: the id without its prefix, or
+    the factory's or environment class's name.
+    """
+
+    source: Source
+    name: str
+
+    @property
+    def on_host(self) -> bool:
+        """True when the environment is stepped in Python (host runner), False when compiled."""
+        return self.source in _ON_HOST
+
+
+def parse(env) -> EnvId:
+    """The one rule that routes an environment (an id, a factory or an (env, params) pair).
+
+    "envpool:X" → envpool X; "gymnasium:X" → gymnasium X (even where gymnax has X); one of
+    PGAX_IDS → pgax; one of gymnax's ids → gymnax; any other string → gymnasium; a callable
+    → factory; a tuple (env, params) → pair. gymnax's ids are GYMNAX_IDS, and, where gymnax
+    is imported already, also those registered with `gymnax.register`.
+    """
+    if isinstance(env, tuple):
+        if len(env) != 2:
+            raise ConfigError(f"an environment given as a tuple must be (env, params); got "
+                              f"{len(env)} items.")
+        return EnvId("pair", type(env[0]).__name__)
+    if isinstance(env, str):
+        for prefix in ("envpool", "gymnasium"):
+            if env.startswith(prefix + ":"):
+                name = env.split(":", 1)[1]
+                if not name:
+                    raise ConfigError(f"environment id {env!r} names no environment after "
+                                      f"'{prefix}:'.")
+                return EnvId(prefix, name)
+        if env in PGAX_IDS:
+            return EnvId("pgax", env)
+        if env in GYMNAX_IDS or env in _registered_gymnax_ids():
+            return EnvId("gymnax", env)
+        return EnvId("gymnasium", env)
+    if callable(env):
+        return EnvId("factory", getattr(env, "__name__", None) or type(env).__name__)
+    raise ConfigError(f"environment is {env!r}; give an id (a string), a function returning a "
+                      "gymnasium.Env, or an (env, params) pair of a JAX environment.")
+
+
+def _registered_gymnax_ids() -> tuple[str, ...]:
+    """gymnax's live registry when gymnax is imported already (never imports it)."""
+    gymnax = sys.modules.get("gymnax")
+    registered = getattr(gymnax, "__dict__", {}).get("registered_envs")
+    return tuple(registered) if isinstance(registered, list | tuple) else ()
