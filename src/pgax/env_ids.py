@@ -47,8 +47,8 @@ class EnvId:
     source: "pgax" (pgax.envs.REGISTRY), "gymnax" (gymnax's registry), "gymnasium" (a
     Gymnasium id; a host runner may still step it through envpool where envpool has the
     task), "envpool" (an "envpool:" id), "factory" (a function returning a gymnasium.Env),
-    "pair" (an (env, params) pair of a JAX environment). name: the id without its prefix, or
-    the factory's or environment class's name.
+    "pair" (an (env, params) pair of a JAX environment). name: the id without its prefix, the
+    factory's name, or the environment's `name` (else its class's name).
     """
 
     source: Source
@@ -72,7 +72,8 @@ def parse(env) -> EnvId:
         if len(env) != 2:
             raise ConfigError(f"an environment given as a tuple must be (env, params); got "
                               f"{len(env)} items.")
-        return EnvId("pair", type(env[0]).__name__)
+        name = getattr(env[0], "name", None)  # gymnax's environments name themselves
+        return EnvId("pair", name if isinstance(name, str) else type(env[0]).__name__)
     if isinstance(env, str):
         for prefix in ("envpool", "gymnasium"):
             if env.startswith(prefix + ":"):
