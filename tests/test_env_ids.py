@@ -33,7 +33,7 @@ def test_the_id_lists_equal_pgaxs_registry_and_the_installed_gymnaxs():
 ])
 def test_ids_route_by_prefix_then_pgax_then_gymnax_then_gymnasium(env, source, name):
     parsed = parse(env)
-    assert parsed == EnvId(source, name)
+    assert parsed == EnvId(source, name, prefixed=":" in env)
     assert parsed.on_host == (source in ("envpool", "gymnasium"))
 
 

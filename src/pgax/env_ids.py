@@ -48,11 +48,14 @@ class EnvId:
     Gymnasium id; a host runner may still step it through envpool where envpool has the
     task), "envpool" (an "envpool:" id), "factory" (a function returning a gymnasium.Env),
     "pair" (an (env, params) pair of a JAX environment). name: the id without its prefix, the
-    factory's name, or the environment's `name` (else its class's name).
+    factory's name, or the environment's `name` (else its class's name). prefixed: the id
+    named its source ("envpool:X", "gymnasium:X"), so a host runner uses that library rather
+    than choosing one (for a bare Gymnasium id it may pick envpool, where envpool has it).
     """
 
     source: Source
     name: str
+    prefixed: bool = False
 
     @property
     def on_host(self) -> bool:
@@ -81,7 +84,7 @@ def parse(env) -> EnvId:
                 if not name:
                     raise ConfigError(f"environment id {env!r} names no environment after "
                                       f"'{prefix}:'.")
-                return EnvId(prefix, name)
+                return EnvId(prefix, name, prefixed=True)
         if env in PGAX_IDS:
             return EnvId("pgax", env)
         if env in GYMNAX_IDS or env in _registered_gymnax_ids():
