@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from pgax.process import configure as configure_process
 
 _SUBMODULES = ("agents", "api", "core", "env_ids", "envs", "experiments", "io", "learners", "mdp",
-               "nets", "presets", "process", "runners")
+               "nets", "presets", "process", "runners", "training")
 _FROM_API = ("Run", "load_agent", "train")
 
 try:

@@ -97,11 +97,9 @@ def overrides_for(env, algo: str, name: str | None, overrides: dict) -> dict:
     """The preset of `name` (or of `env`'s family) with the user's `overrides` on top."""
     chosen = preset(name if name is not None else family(env), algo)
     # Settings for a field the algorithm's config does not have are dropped, not errors.
-    from pgax.agents import CONFIGS
+    from pgax.agents import algorithms, fields_of
 
-    if algo in CONFIGS:
-        import dataclasses
-
-        fields = {f.name for f in dataclasses.fields(CONFIGS[algo])}
+    if algo in algorithms():
+        fields = set(fields_of(algo))
         chosen = {k: v for k, v in chosen.items() if k in fields}
     return dict(chosen, **overrides)

@@ -1,75 +1,49 @@
-"""Deep agents: one shared actor-critic path (`actor_critic.py`) and one file of defaults each.
+"""Deep agents: one module per algorithm, each registered in `pgax.agents.registry`.
 
-    config = pgax.agents.CONFIGS["ppo"](learning_rate=3e-4)
-    agent = pgax.agents.ActorCriticAgent(config, action_spec, observation_shape)
+    config = pgax.agents.make_config("ppo", learning_rate=3e-4)
+    agent = pgax.agents.make_agent(config, action_spec, observation_shape)
+
+`ALGORITHMS` lists the registered names in order: ppo, ppo_kl, trpo, kl_pg, a2c, reinforce,
+cacla, and any registered later (`register`). Shared machinery lives in `base` (config
+fields, state, the update skeleton), `model` (what the network computes), `sgd` (minibatch
+epochs, the optimiser) and `terms` (the pieces of a loss).
 """
 
 from __future__ import annotations
 
-import dataclasses
-
-from pgax.agents.a2c import A2CConfig
-from pgax.agents.actor_critic import (
-    SWEEPABLE,
+# Importing each algorithm's module registers it, in this order.
+from pgax.agents import a2c, cacla, kl_pg, ppo, ppo_kl, reinforce, trpo  # noqa: F401
+from pgax.agents.a2c import A2CAgent, A2CConfig
+from pgax.agents.base import (
     ActorCriticAgent,
-    ActorCriticConfig,
+    AgentConfig,
     AgentState,
     Batch,
-    Hyper,
     Minibatch,
     complete_episode_mask,
     explained_variance,
 )
-from pgax.agents.cacla import CACLAConfig
-from pgax.agents.kl_pg import KLPGConfig
-from pgax.agents.ppo import PPOConfig, PPOKLConfig
-from pgax.agents.reinforce import ReinforceConfig
-from pgax.agents.trpo import TRPOConfig
-from pgax.errors import ConfigError
-
-CONFIGS: dict[str, type[ActorCriticConfig]] = {
-    "a2c": A2CConfig,
-    "cacla": CACLAConfig,
-    "kl_pg": KLPGConfig,
-    "ppo": PPOConfig,
-    "ppo_kl": PPOKLConfig,
-    "reinforce": ReinforceConfig,
-    "trpo": TRPOConfig,
-}
-
-
-def make_config(algo: str, **overrides) -> ActorCriticConfig:
-    """The config of `algo` with `overrides` applied; unknown names raise ConfigError."""
-    if algo not in CONFIGS:
-        raise ConfigError(
-            f"algorithm {algo!r} is not known; choose one of {', '.join(sorted(CONFIGS))}.")
-    cls = CONFIGS[algo]
-    fields = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(overrides) - fields)
-    if unknown:
-        raise ConfigError(
-            f"{algo} has no hyper-parameter {unknown[0]!r}; its hyper-parameters are "
-            f"{', '.join(sorted(fields))}.")
-    return cls(**overrides)
-
+from pgax.agents.cacla import CACLAAgent, CACLAConfig
+from pgax.agents.kl_pg import KLPGAgent, KLPGConfig
+from pgax.agents.ppo import PPOAgent, PPOConfig
+from pgax.agents.ppo_kl import PPOKLAgent, PPOKLConfig
+from pgax.agents.registry import (
+    Algorithm,
+    algorithms,
+    config_from_dict,
+    fields_of,
+    get,
+    make_agent,
+    make_config,
+    register,
+)
+from pgax.agents.reinforce import ReinforceAgent, ReinforceConfig
+from pgax.agents.trpo import TRPOAgent, TRPOConfig
 
 __all__ = [
-    "CONFIGS",
-    "SWEEPABLE",
-    "A2CConfig",
-    "ActorCriticAgent",
-    "ActorCriticConfig",
-    "AgentState",
-    "Batch",
-    "CACLAConfig",
-    "Hyper",
-    "KLPGConfig",
-    "Minibatch",
-    "PPOConfig",
-    "PPOKLConfig",
-    "ReinforceConfig",
-    "TRPOConfig",
-    "complete_episode_mask",
-    "explained_variance",
-    "make_config",
+    "A2CAgent", "A2CConfig", "ActorCriticAgent", "AgentConfig", "AgentState", "Algorithm",
+    "Batch", "CACLAAgent", "CACLAConfig", "KLPGAgent", "KLPGConfig", "Minibatch", "PPOAgent",
+    "PPOConfig", "PPOKLAgent", "PPOKLConfig", "ReinforceAgent", "ReinforceConfig", "TRPOAgent",
+    "TRPOConfig", "algorithms", "complete_episode_mask", "config_from_dict",
+    "explained_variance", "fields_of", "get", "make_agent", "make_config", "register",
 ]

@@ -9,33 +9,68 @@ environments on
 where G_t is the n-step return bootstrapped at the end of the rollout (λ = 1 over the rollout:
 each step looks ahead to the rollout's end, the "n-step" of A3C), and time-limit cuts bootstrap
 from v of the true final observation. RMSProp by default, as in the paper; `optimizer="adam"`
-is allowed. Lecture 6: "advantage actor-critic" and "many parallel simulators". A2C is PPO with
-one epoch, one minibatch and no clipping (Huang et al. 2022), so the maths is in
-`actor_critic.py` and this file is A2C's defaults.
+is allowed. Lecture 6: "advantage actor-critic" and "many parallel simulators".
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar, Literal
 
-from pgax.agents.actor_critic import ActorCriticConfig
+from pgax.agents import terms
+from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields, check_entropy
+from pgax.agents.registry import register
+from pgax.core.losses import policy_gradient_loss
 
 
 @dataclasses.dataclass(frozen=True)
-class A2CConfig(ActorCriticConfig):
+class A2CConfig(AgentConfig):
     """A2C defaults for classic control (Stable-Baselines3 zoo-like: 8 envs × 5 steps, RMSProp)."""
 
     num_envs: int = 8
     rollout_length: int = 5
     epochs: int = 1
     minibatches: int = 1
-    surrogate: str = "log_prob"
-    clip_eps: float | None = None
-    normalize_advantages: bool = False
     learning_rate: float = 7e-4
     anneal_lr: bool = False
-    optimizer: str = "rmsprop"
+    optimizer: Literal["adam", "rmsprop", "sgd"] = "rmsprop"
     gae_lambda: float = 1.0
+    """λ of the advantages: 1 is the n-step return to the rollout's end, < 1 is GAE(λ)"""
+    normalize_advantages: bool = False
+    """standardise the advantages of every minibatch"""
     entropy_coef: float = 0.0
-    value_coef: float = 0.5
-    max_grad_norm: float | None = 0.5
+    """weight c_H of the entropy bonus"""
+
+    SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
+                                            "entropy_coef", "value_coef")
+
+    def __post_init__(self):
+        super().__post_init__()
+        check_advantage_fields(self)
+        check_entropy(self)
+
+
+def policy_gradient_terms(agent, outputs, values, state, minibatch, normalize_advantages,
+                          reference_outputs=None):
+    """(samples, L_π, L_v, entropies, L) of the score-function loss −mean(sg(A) ln π)."""
+    s = terms.samples(agent, outputs, values, minibatch, normalize_advantages,
+                      reference_outputs)
+    policy_loss = policy_gradient_loss(s.log_probs, s.advantages, s.weights)
+    value_loss = terms.value_loss(s)
+    entropies = terms.entropies(agent, s)
+    total = terms.actor_critic_loss(policy_loss, value_loss, entropies, s, state.hyper)
+    return s, policy_loss, value_loss, entropies, total
+
+
+@dataclasses.dataclass(frozen=True)
+class A2CAgent(ActorCriticAgent):
+    config: A2CConfig
+
+    def loss_terms(self, outputs, values, state, minibatch, params):
+        s, policy_loss, value_loss, entropies, total = policy_gradient_terms(
+            self, outputs, values, state, minibatch, self.config.normalize_advantages)
+        return total, terms.metrics(s, policy_loss, value_loss, entropies, terms.kl(self, s))
+
+
+register("a2c", A2CConfig, A2CAgent,
+         "A2C: n-step advantage actor-critic over parallel environments (Mnih et al. 2016)")

@@ -7,21 +7,30 @@ Source: arXiv 1707.06347.
 
 plus c_v times the (optionally clipped) value loss minus c_H times the entropy (eq. 9), with
 advantage normalisation per minibatch, global gradient-norm clipping and a linearly annealed
-Adam step size (the implementation details of Huang et al. 2022). The lecture's reading: PPO
-is a cheap way to keep each policy update careful, so the data the new policy gathers stay
-like the data it was fitted on. The maths lives in `actor_critic.py`; this file is PPO's
-defaults.
+Adam step size (the implementation details of Huang et al. 2022). With `clip_eps=None` the
+surrogate is the plain −E_t[r_t Â_t], whose gradient at r = 1 equals the policy gradient's,
+which is why PPO with one epoch, one minibatch and no clipping performs exactly A2C's update.
+The lecture's reading: PPO is a cheap way to keep each policy update careful, so the data the
+new policy gathers stay like the data it was fitted on.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
-from pgax.agents.actor_critic import ActorCriticConfig
+import jax
+import jax.numpy as jnp
+
+from pgax._checks import check_step_size
+from pgax.agents import terms
+from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields, check_entropy
+from pgax.agents.registry import register
+from pgax.core.losses import ppo_clip_loss
 
 
 @dataclasses.dataclass(frozen=True)
-class PPOConfig(ActorCriticConfig):
+class PPOConfig(AgentConfig):
     """PPO with the clip objective. Defaults: PureJaxRL's CartPole settings (128 steps,
     4 epochs × 4 minibatches, clip 0.2, entropy 0.01) with 8 envs and a step size of 1e-3,
     annealed: greedy return 500 on CartPole-v1 after 300k steps in 9 of 9 seeds, where 16
@@ -29,23 +38,47 @@ class PPOConfig(ActorCriticConfig):
 
     num_envs: int = 8
     learning_rate: float = 1e-3
-    surrogate: str = "ratio"
+    gae_lambda: float = 0.95
+    """GAE λ (1: n-step returns to the rollout's end; 0: one-step TD errors)"""
     clip_eps: float | None = 0.2
-    epochs: int = 4
-    minibatches: int = 4
+    """clip range ε of the probability ratio (None: the unclipped surrogate −E[r Â])"""
+    value_clip_eps: float | None = None
+    """clip the value update to v_old ± ε (None: the plain squared error)"""
     normalize_advantages: bool = True
+    """standardise the advantages in every minibatch"""
+    entropy_coef: float = 0.01
+    """weight c_H of the entropy bonus"""
+
+    SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
+                                            "entropy_coef", "value_coef")
+
+    def __post_init__(self):
+        super().__post_init__()
+        check_advantage_fields(self)
+        check_entropy(self)
+        check_step_size("clip_eps", self.clip_eps, allow_none=True)
+        check_step_size("value_clip_eps", self.value_clip_eps, allow_none=True)
 
 
 @dataclasses.dataclass(frozen=True)
-class PPOKLConfig(PPOConfig):
-    """PPO's adaptive-KL-penalty variant (Schulman et al. 2017, §4, eq. 8):
+class PPOAgent(ActorCriticAgent):
+    config: PPOConfig
 
-        L^KLPEN(θ) = −E_t[ r_t(θ) Â_t − β KL(π_old(·|S_t) ‖ π_θ(·|S_t)) ],
+    def loss_terms(self, outputs, values, state, minibatch, params):
+        config = self.config
+        s = terms.samples(self, outputs, values, minibatch, config.normalize_advantages)
+        if config.clip_eps is None:
+            policy_loss = -jnp.mean(s.weights * s.ratio * jax.lax.stop_gradient(s.advantages))
+            clip_fraction = jnp.zeros(())
+        else:
+            policy_loss = ppo_clip_loss(s.ratio, s.advantages, config.clip_eps, s.weights)
+            clip_fraction = jnp.mean(s.weights * (jnp.abs(s.ratio - 1.0) > config.clip_eps))
+        value_loss = terms.value_loss(s, config.value_clip_eps)
+        entropies = terms.entropies(self, s)
+        total = terms.actor_critic_loss(policy_loss, value_loss, entropies, s, state.hyper)
+        metrics = terms.metrics(s, policy_loss, value_loss, entropies, terms.kl(self, s))
+        return total, dict(metrics, clip_fraction=clip_fraction)
 
-    no clipping; after each update d = E_t[KL(π_old‖π_θ)] over the whole batch, and
-    β ← β/2 if d < d_targ/1.5, β ← 2β if d > 1.5·d_targ (β₀ = 1, d_targ = 0.01 as in the paper).
-    """
 
-    clip_eps: float | None = None
-    kl_coef: float = 1.0
-    kl_target: float | None = 0.01
+register("ppo", PPOConfig, PPOAgent,
+         "PPO: clipped surrogate, epochs over shuffled minibatches (Schulman et al. 2017)")

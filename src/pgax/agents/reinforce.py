@@ -7,30 +7,58 @@ inside the rollout enter the update (so every G_t is a full return); a time-limi
 terminal state, so there G_t bootstraps from v of the true final observation (the one place a
 value estimate enters the target). The baseline changes the variance, not the expectation
 (Sutton & Barto §13.4; Lecture 6); `value_coef = 0` leaves v at its initial value, which is
-REINFORCE with a (near-)zero baseline. The maths is in `actor_critic.py`: REINFORCE is λ = 1
-with no bootstrapping at the rollout end.
+REINFORCE with a (near-)zero baseline.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
-from pgax.agents.actor_critic import ActorCriticConfig
+from pgax.agents import terms
+from pgax.agents.a2c import policy_gradient_terms
+from pgax.agents.base import ActorCriticAgent, AgentConfig, check_entropy, gae_advantages
+from pgax.agents.registry import register
 
 
 @dataclasses.dataclass(frozen=True)
-class ReinforceConfig(ActorCriticConfig):
+class ReinforceConfig(AgentConfig):
     """Monte-Carlo returns minus a learned baseline, one gradient step per batch of episodes."""
 
-    returns: str = "monte_carlo"
-    surrogate: str = "log_prob"
-    clip_eps: float | None = None
     num_envs: int = 4
-    rollout_length: int = 500  # must cover the episode limit (CartPole-v1, Acrobot-v1: 500)
+    rollout_length: int = 500
+    """steps per environment in each rollout; must cover the episode limit (CartPole-v1,
+    Acrobot-v1: 500) so that every episode can end inside one"""
     epochs: int = 1
     minibatches: int = 1
-    normalize_advantages: bool = True
     learning_rate: float = 5e-3
-    anneal_lr: bool = True
-    gae_lambda: float = 1.0
+    normalize_advantages: bool = True
+    """standardise G_t − v(S_t) over the batch"""
     entropy_coef: float = 0.0
+    """weight c_H of the entropy bonus"""
+
+    SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "entropy_coef",
+                                            "value_coef")
+    EPISODIC: ClassVar[bool] = True  # rollouts must hold whole episodes
+
+    def __post_init__(self):
+        super().__post_init__()
+        check_entropy(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReinforceAgent(ActorCriticAgent):
+    config: ReinforceConfig
+
+    def advantages(self, state, batch):
+        """G_t − v(S_t) with G_t the whole Monte-Carlo return (λ = 1), on complete episodes."""
+        return gae_advantages(self, state, batch, 1.0, complete_episodes=True)
+
+    def loss_terms(self, outputs, values, state, minibatch, params):
+        s, policy_loss, value_loss, entropies, total = policy_gradient_terms(
+            self, outputs, values, state, minibatch, self.config.normalize_advantages)
+        return total, terms.metrics(s, policy_loss, value_loss, entropies, terms.kl(self, s))
+
+
+register("reinforce", ReinforceConfig, ReinforceAgent,
+         "REINFORCE: Monte-Carlo returns with a learned baseline (Williams 1992)")

@@ -15,34 +15,62 @@ regions. Separate actor and critic torsos only.
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from pgax.agents.actor_critic import ActorCriticConfig
+from pgax._checks import check_count, check_step_size
+from pgax.agents import terms
+from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields
+from pgax.agents.registry import register
+from pgax.errors import ConfigError
 from pgax.nets.networks import kl_divergence, log_prob
 
 ACTOR = ("actor_torso", "policy_head")
 
 
 @dataclasses.dataclass(frozen=True)
-class TRPOConfig(ActorCriticConfig):
-    """TRPO's defaults: δ = 0.01, 10 CG iterations, damping 0.1, 10 halvings of the step."""
+class TRPOConfig(AgentConfig):
+    """TRPO's defaults: δ = 0.01, 10 CG iterations, damping 0.1, 10 halvings of the step;
+    the critic by 5 epochs × 4 minibatches of Adam at 1e-3 on 8 envs × 256 steps."""
 
-    surrogate: str = "trpo"
-    clip_eps: float | None = None
-    max_kl: float = 0.01
-    cg_iterations: int = 10
-    cg_damping: float = 0.1
-    line_search_steps: int = 10
     num_envs: int = 8
     rollout_length: int = 256
     epochs: int = 5
     minibatches: int = 4
-    learning_rate: float = 1e-3  # the critic's Adam step size
+    learning_rate: float = 1e-3
+    """the critic's step size"""
     anneal_lr: bool = False
-    entropy_coef: float = 0.0
+    gae_lambda: float = 0.95
+    """GAE λ"""
+    normalize_advantages: bool = True
+    """standardise the advantages of the batch before the natural step"""
+    max_kl: float = 0.01
+    """δ, the trust region's bound on the mean KL(π_old‖π)"""
+    cg_iterations: int = 10
+    """conjugate-gradient iterations for F⁻¹g"""
+    cg_damping: float = 0.1
+    """λ added to the Fisher matrix: (F + λI)x = g"""
+    line_search_steps: int = 10
+    """halvings of the step the line search tries"""
+
+    SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
+                                            "value_coef")
+    RECURRENT: ClassVar[bool] = False
+
+    def __post_init__(self):
+        super().__post_init__()
+        check_advantage_fields(self)
+        check_step_size("max_kl", self.max_kl)
+        check_count("cg_iterations", self.cg_iterations)
+        check_step_size("cg_damping", self.cg_damping)
+        check_count("line_search_steps", self.line_search_steps)
+        if self.network.shared_torso:
+            raise ConfigError(
+                "trpo takes a natural-gradient step on the actor alone and regresses the "
+                "critic apart; it needs shared_torso=False.")
 
 
 def conjugate_gradient(matvec, b, iterations: int):
@@ -77,7 +105,8 @@ def _join(actor, rest):
     return {"params": {**rest, **actor}}
 
 
-def policy_step(agent, params, observations, actions, old_log_probs, old_outputs, advantages):
+def natural_policy_step(agent, params, observations, actions, old_log_probs, old_outputs,
+                        advantages):
     """TRPO's accepted actor step on one batch; returns (new params, metrics)."""
     config, spec = agent.config, agent.action_spec
     actor, rest = _split(params)
@@ -119,3 +148,31 @@ def policy_step(agent, params, observations, actions, old_log_probs, old_outputs
         "trpo_improvement": jnp.where(accepted, improvements[first], 0.0),
     }
     return _join(unravel(new_flat), rest), metrics
+
+
+@dataclasses.dataclass(frozen=True)
+class TRPOAgent(ActorCriticAgent):
+    config: TRPOConfig
+
+    def before_epochs(self, state, whole):
+        """The natural-gradient step of the actor, on the whole batch."""
+        advantages = whole.advantages
+        if self.config.normalize_advantages:
+            advantages = (advantages - jnp.mean(advantages)) / (jnp.std(advantages) + 1e-8)
+        params, metrics = natural_policy_step(self, state.params, whole.observations,
+                                              whole.actions, whole.log_probs,
+                                              whole.policy_outputs, advantages)
+        return state._replace(params=params), metrics
+
+    def loss_terms(self, outputs, values, state, minibatch, params):
+        """The critic's regression only: the actor moved by its trust-region step already."""
+        s = terms.samples(self, outputs, values, minibatch, normalize_advantages=False)
+        value_loss = terms.value_loss(s)
+        entropies = terms.entropies(self, s)
+        policy_loss = jnp.zeros(())
+        total = policy_loss + state.hyper["value_coef"] * value_loss
+        return total, terms.metrics(s, policy_loss, value_loss, entropies, terms.kl(self, s))
+
+
+register("trpo", TRPOConfig, TRPOAgent,
+         "TRPO: natural-gradient step in a KL trust region (Schulman et al. 2015)")

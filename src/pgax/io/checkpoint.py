@@ -61,9 +61,10 @@ def save_agent_state(path, state, config: dict | None = None) -> Path:
     return _write(path, _tensors(state), config, FORMAT)
 
 
-def read_metadata(path) -> dict:
-    """The config a checkpoint was saved with; CheckpointError if it is not pgax's."""
-    return json.loads(_open(path)[1].get("config", "{}"))
+def read_metadata(path, format_tag: str = FORMAT) -> dict:
+    """The description a checkpoint was saved with (an agent state's config, a training
+    checkpoint's identity and progress); CheckpointError if it is not pgax's."""
+    return json.loads(_open(path, format_tag)[1].get("config", "{}"))
 
 
 def save_training_state(path, states: dict, history: dict, description: dict) -> Path:

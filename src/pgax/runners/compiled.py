@@ -27,10 +27,13 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from pgax.agents.actor_critic import ActorCriticAgent, AgentState, Batch
+from pgax.agents.base import ActorCriticAgent, AgentState, Batch
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
 from pgax.nets.networks import env_action, greedy_action
+from pgax.runners import devices
+from pgax.runners.protocol import episode_metrics
 
 
 class RunnerState(NamedTuple):
@@ -121,7 +124,7 @@ class CompiledRunner:
             obs_after = self._observe(agent_state, raw_obs)
 
             if config.normalize_rewards:
-                disc_return = agent_state.hyper.gamma * disc_return + reward
+                disc_return = agent_state.hyper["gamma"] * disc_return + reward
                 agent_state = agent_state._replace(return_stats=update_running_mean_std(
                     agent_state.return_stats, disc_return))
                 train_reward = scale_reward(agent_state.return_stats, reward)
@@ -161,12 +164,7 @@ class CompiledRunner:
         state, batch, (return_sum, episodes, length_sum) = self.rollout(state)
         key, update_key = jax.random.split(state.key)
         agent_state, metrics = self.agent.update(state.agent, batch, update_key, unroll=unroll)
-        metrics = dict(
-            metrics,
-            episode_return=jnp.where(episodes > 0, return_sum / jnp.maximum(episodes, 1), jnp.nan),
-            episode_length=jnp.where(episodes > 0, length_sum / jnp.maximum(episodes, 1), jnp.nan),
-            episodes=episodes,
-        )
+        metrics = dict(metrics, **episode_metrics(return_sum, episodes, length_sum, jnp))
         return state._replace(agent=agent_state, key=key), metrics
 
     def run(self, state: RunnerState, iterations: int):
@@ -210,3 +208,162 @@ class CompiledRunner:
         init = (jnp.zeros((), jnp.int32), env_state, raw, jnp.zeros(episodes, jnp.float32),
                 jnp.zeros(episodes, bool), self.agent.initial_carry(episodes))
         return jax.lax.while_loop(cond, body, init)[3]
+
+
+class IteratedChunk:
+    """`chunk` calls of a compiled iteration and then a compiled evaluation, with the
+    interface of the one-program chunk (`lower(...).compile()`, then call)."""
+
+    def __init__(self, iteration, evaluate, chunk: int):
+        self.iteration, self.evaluate, self.chunk = iteration, evaluate, chunk
+
+    def lower(self, state, eval_keys):
+        self.iteration = self.iteration.lower(state).compile()
+        self.evaluate = self.evaluate.lower(state, eval_keys).compile()
+        return self
+
+    def compile(self):
+        return self
+
+    def __call__(self, state, eval_keys):
+        metrics = []
+        for _ in range(self.chunk):
+            state, iteration_metrics = self.iteration(state)
+            metrics.append(iteration_metrics)
+        returns = self.evaluate(state, eval_keys)
+        stacked = jax.tree.map(lambda *values: jnp.stack(values, axis=1), *metrics)
+        return state, stacked, returns
+
+
+class CompiledTraining:
+    """The compiled runner as the trainer drives it (pgax.runners.protocol): every run (seeds
+    × sweep points) a lane of one program, spread over the CPU devices; each chunk one
+    compiled call that trains `chunk` iterations and then evaluates.
+
+    For CNN torsos a chunk is instead `IteratedChunk`: a Python loop of one compiled
+    iteration, its update unrolled, then the compiled evaluation, because XLA's CPU backend
+    computes a convolution's gradient ~10× slower inside a loop (MinAtar Breakout PPO, one
+    seed: 1,028 → 7,565 steps/s)."""
+
+    kind = "compiled"
+
+    def __init__(self, runner: CompiledRunner, env_name: str, schedule, seeds: int, seed: int,
+                 sweep: dict, eval_episodes: int, greedy_eval: bool, initial_params=None,
+                 reference_params=None):
+        import time
+
+        started = time.perf_counter()
+        self.runner, self.env_name, self.agent = runner, env_name, runner.agent
+        self.schedule = schedule
+        points = len(next(iter(sweep.values()))) if sweep else 1
+        keys = jnp.tile(jax.random.split(jax.random.PRNGKey(seed), seeds), (points, 1))
+        hyper = {name: jnp.repeat(jnp.asarray(values, jnp.float32), seeds)
+                 for name, values in sweep.items()}
+        iterations = schedule.iterations
+
+        def init(keys, hyper):
+            # lax.map, not vmap: a vmapped orthogonal initialiser becomes a batched LAPACK
+            # QR, whose parallel batch map deadlocked in jaxlib 0.10 when the runs were
+            # spread over several CPU devices (seen with 8 seeds on 2 devices).
+            return jax.lax.map(lambda kh: runner.init(kh[0], iterations, kh[1]), (keys, hyper))
+
+        def evaluate(state, eval_key):
+            return runner.evaluate(state.agent, eval_key, eval_episodes, greedy=greedy_eval)
+
+        def train_chunk(state, eval_key):
+            state, metrics = runner.run(state, schedule.chunk)
+            return state, metrics, evaluate(state, eval_key)
+
+        def train_iteration(state):
+            return runner.iteration(state, unroll=True)
+
+        self.runs = runs = keys.shape[0]
+        # Runs that do not divide over the devices are padded with copies of the last run
+        # (its results dropped), so that every core works: 3 CartPole PPO seeds on 2 cores
+        # ran at 162k steps/s on one device, 4 at 404k on two.
+        self.lanes = lanes = devices.lanes(runs)
+        eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), runs)
+        keys, hyper, eval_keys = jax.tree.map(lambda x: devices.pad_runs(x, lanes),
+                                              (keys, hyper, eval_keys))
+        self.sharding = sharding = devices.run_sharding(lanes)
+
+        def over_runs(fn, inputs: int):
+            return devices.over_device_runs(fn, lanes, sharding, inputs)
+
+        if sharding is None:
+            state = jax.jit(init)(keys, hyper)
+        else:
+            keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
+            state = jax.jit(init, out_shardings=sharding)(keys, hyper)
+        self.eval_keys = eval_keys
+        if runner.config.network.torso == "mlp":
+            self.step_chunk = jax.jit(over_runs(train_chunk, 2), donate_argnums=0,
+                                      **devices.jit_kwargs(sharding, 2))
+        else:
+            self.step_chunk = IteratedChunk(
+                jax.jit(over_runs(train_iteration, 1), donate_argnums=0,
+                        **devices.jit_kwargs(sharding, 1)),
+                jax.jit(over_runs(evaluate, 2), **devices.jit_kwargs(sharding, 2)),
+                schedule.chunk)
+        start = initial_params if initial_params is not None else reference_params
+        if start is not None or reference_params is not None:
+            agent_state = state.agent
+            if reference_params is not None:
+                agent_state = self.agent.with_reference(agent_state,
+                                                        self._every_run(reference_params))
+            if start is not None:
+                agent_state = agent_state._replace(params=self._every_run(start))
+            state = state._replace(agent=agent_state)
+        self.state = state
+        self.compile_seconds = time.perf_counter() - started
+        self._compiled = False
+
+    def _every_run(self, params):
+        stacked = jax.tree.map(lambda x: jnp.broadcast_to(x, (self.lanes, *jnp.shape(x))),
+                               params)
+        return stacked if self.sharding is None else jax.device_put(stacked, self.sharding)
+
+    def compile(self) -> None:
+        import time
+
+        if not self._compiled:
+            began = time.perf_counter()
+            self.step_chunk = self.step_chunk.lower(self.state, self.eval_keys).compile()
+            self.compile_seconds += time.perf_counter() - began
+            self._compiled = True
+
+    def train_and_evaluate(self, index: int, report=None):
+        keys_now = jax.vmap(jax.random.fold_in, in_axes=(0, None))(self.eval_keys, index)
+        self.state, metrics, returns = self.step_chunk(self.state, keys_now)
+        runs = self.runs
+        metrics = {k: np.asarray(v).T[:, :runs] for k, v in metrics.items()}  # [chunk, runs]
+        return metrics, np.asarray(returns)[:runs]
+
+    def _real_runs(self):
+        # To the host first: slicing the sharded device arrays compiled and ran a gather per
+        # leaf, ~0.5 s of a 5 s CartPole run.
+        return jax.tree.map(lambda x: np.asarray(x)[:self.runs], self.state)
+
+    def state_arrays(self) -> dict:
+        return {"state": self._real_runs()}
+
+    def state_meta(self) -> dict:
+        return {}
+
+    def load_state(self, arrays: dict, meta: dict, first_chunk: int) -> None:
+        state = jax.tree.map(lambda x: devices.pad_runs(jnp.asarray(x), self.lanes),
+                             arrays["state"])
+        if self.sharding is not None:
+            state = jax.device_put(state, self.sharding)
+        self.state = state
+
+    def agent_states(self):
+        return jax.tree.map(lambda x: np.asarray(x)[:self.runs], self.state.agent)
+
+    def final_state(self):
+        if self.lanes > self.runs:
+            return jax.tree.map(lambda x: x[:self.runs], self.state)
+        return self.state
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,134 @@
+"""Minibatch stochastic gradient descent over epochs, shared by every deep agent.
+
+    state, metrics = flat_epochs(gradient_step, state, whole, key, config)
+
+Each epoch visits the batch in `minibatches` shuffled minibatches, one gradient step each
+(Schulman et al. 2017, Algorithm 1); a recurrent agent's minibatches are sets of whole
+sequences, replayed from the carries the agent had when it acted. The optimiser runs on one
+flat parameter vector, with global gradient-norm clipping and an optionally annealed step
+size (the implementation details of Huang et al. 2022, arXiv 2205.09123).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import optax
+from jax.flatten_util import ravel_pytree
+
+
+def optimizer(name: str) -> optax.GradientTransformation:
+    """The direction of the step, before the step size: Adam, RMSProp or plain SGD.
+
+    eps = 1e-5 as in the PPO and A2C reference implementations (Huang et al. 2022, detail 3).
+    """
+    if name == "adam":
+        return optax.scale_by_adam(eps=1e-5)
+    if name == "sgd":
+        return optax.identity()  # θ ← θ − α ∇L: the plain steps of the original CACLA
+    return optax.scale_by_rms(decay=0.99, eps=1e-5)
+
+
+def learning_rate(state, anneal: bool):
+    """α, or α·max(0, 1 − updates/total_updates) when annealed linearly to 0."""
+    if not anneal:
+        return state.hyper["learning_rate"]
+    fraction = 1.0 - state.updates.astype(jnp.float32) / state.hyper["total_updates"]
+    return state.hyper["learning_rate"] * jnp.maximum(fraction, 0.0)
+
+
+def gradient_step(loss, state, minibatch, config):
+    """One step θ ← θ − α·d(clip(∇L)) of the optimiser on `loss(params, state, minibatch)`."""
+    grads, metrics = jax.grad(loss, has_aux=True)(state.params, state, minibatch)
+    # The optimiser works on one flat vector: a handful of XLA ops instead of a handful per
+    # parameter array, which on a CPU is most of the cost of a small network's step.
+    flat_grads, _ = ravel_pytree(grads)
+    flat_params, unravel = ravel_pytree(state.params)
+    grad_norm = jnp.sqrt(jnp.sum(flat_grads**2))
+    if config.max_grad_norm is not None:
+        flat_grads = flat_grads * jnp.minimum(1.0, config.max_grad_norm / (grad_norm + 1e-6))
+    directions, opt_state = optimizer(config.optimizer).update(flat_grads, state.opt_state,
+                                                               flat_params)
+    params = unravel(flat_params - learning_rate(state, config.anneal_lr) * directions)
+    metrics = dict(metrics, grad_norm=grad_norm)
+    state = state._replace(params=params, opt_state=opt_state, updates=state.updates + 1)
+    return state, metrics
+
+
+def epoch_orders(key, epochs: int, size: int):
+    """[epochs, size] sample orders: each row a permutation, each minibatch a uniform subset.
+
+    One uniformly random permutation π (an argsort of random bits; ties have probability
+    about size²/2³³) is read with a random stride per epoch: row e is
+    π[(s_e·i + o_e) mod size] with s_e coprime to size. Any fixed set of distinct positions of
+    a uniform permutation is a uniform random subset, so every minibatch of every epoch is
+    one, and each row still partitions the batch. One sort per update instead of one per
+    epoch: XLA's CPU sort is the dearest op of a small PPO update.
+    """
+    perm_key, stride_key, offset_key = jax.random.split(key, 3)
+    permutation = jnp.argsort(jax.random.bits(perm_key, (size,), jnp.uint32))
+    coprime = jnp.asarray([s for s in range(1, size + 1) if math.gcd(s, size) == 1][:4096])
+    strides = jax.random.choice(stride_key, coprime, (epochs,))
+    offsets = jax.random.randint(offset_key, (epochs,), 0, size)
+    positions = (strides[:, None] * jnp.arange(size)[None, :] + offsets[:, None]) % size
+    return permutation[positions]
+
+
+def flat_epochs(step, state, whole, key, config, unroll: bool = False):
+    """`config.epochs` passes of `step(state, minibatch)` over a flat batch [N, ...] in
+    `config.minibatches` shuffled minibatches; returns (state, metrics[epochs, minibatches])."""
+    minibatches, epochs = config.minibatches, config.epochs
+    size = whole.advantages.shape[0]
+
+    def epoch(state, order):
+        shuffled = jax.tree.map(
+            lambda x: x[order].reshape((minibatches, -1, *x.shape[1:])), whole)
+        return jax.lax.scan(step, state, shuffled, unroll=unroll)
+
+    if minibatches > 1:
+        orders = epoch_orders(key, epochs, size)
+    else:
+        orders = jnp.broadcast_to(jnp.arange(size), (epochs, size))
+    return jax.lax.scan(epoch, state, orders, unroll=unroll)
+
+
+def sequence_epochs(step, state, whole, carries, key, config, unroll: bool = False):
+    """The recurrent form of `flat_epochs`: the rollout [T, B, ...] is cut into sequences of
+    `sequence_length` steps (default: the whole rollout), each starting from the carry the
+    agent had there when acting, and each minibatch is a random set of them, [L, b, ...] with
+    their starts, so the cores replay exactly what the rollout saw."""
+    steps, envs = whole.values.shape[:2]
+    length = config.sequence_length or steps
+    chunks = steps // length
+    # The carry entering step t: the rollout's initial one at t = 0, else the one after t−1.
+    entering = jax.tree.map(lambda c0, c: jnp.concatenate([c0[None], c[:-1]]),
+                            whole.initial_carry, carries)
+
+    def cut(x):  # [T, B, ...] → [L, chunks·B, ...]
+        x = x.reshape((chunks, length, envs, *x.shape[2:]))
+        return jnp.swapaxes(x, 0, 1).reshape((length, chunks * envs, *x.shape[3:]))
+
+    sequences = jax.tree.map(cut, whole._replace(initial_carry=()))
+    starting = jax.tree.map(
+        lambda c: c.reshape((chunks, length, envs, *c.shape[2:]))[:, 0].reshape(
+            (chunks * envs, *c.shape[2:])), entering)
+    count, minibatches = chunks * envs, config.minibatches
+
+    def epoch(state, order):
+        def split(x):  # [L, count, ...] → [minibatches, L, count/minibatches, ...]
+            x = x[:, order].reshape((x.shape[0], minibatches, -1, *x.shape[2:]))
+            return jnp.moveaxis(x, 1, 0)
+
+        shuffled = jax.tree.map(split, sequences)
+        shuffled = shuffled._replace(initial_carry=jax.tree.map(
+            lambda c: c[order].reshape((minibatches, -1, *c.shape[1:])), starting))
+        return jax.lax.scan(step, state, shuffled, unroll=unroll)
+
+    if minibatches > 1:
+        orders = jax.vmap(lambda k: jax.random.permutation(k, count))(
+            jax.random.split(key, config.epochs))
+    else:
+        orders = jnp.broadcast_to(jnp.arange(count), (config.epochs, count))
+    return jax.lax.scan(epoch, state, orders, unroll=unroll)

@@ -1,0 +1,94 @@
+"""The pieces every deep agent's loss is written from, on one minibatch of samples.
+
+    s = terms.samples(agent, outputs, values, minibatch, normalize_advantages=True)
+    policy_loss = core.losses.ppo_clip_loss(s.ratio, s.advantages, 0.2, s.weights)
+    value_loss = terms.value_loss(s)
+
+`samples` flattens a minibatch (flat, or replayed sequences), computes ln π(A|S) under the
+current parameters and the ratio r = π/π_old, scales the sample weights to sum to the
+minibatch size (so every weighted mean is a mean over the samples used), and optionally
+normalises the advantages per minibatch (Huang et al. 2022, detail 7).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from pgax.agents.model import flat
+from pgax.core.losses import entropy_loss, td_value_loss
+from pgax.nets.networks import entropy, kl_divergence, log_prob
+
+
+class Samples(NamedTuple):
+    outputs: jax.Array  # the policy head's output under the current parameters [N, ...]
+    values: jax.Array  # v(S) under the current parameters [N]
+    actions: jax.Array
+    old_log_probs: jax.Array
+    old_values: jax.Array
+    old_outputs: jax.Array  # what the KL compares with: π_old's head output, or a reference's
+    advantages: jax.Array
+    targets: jax.Array
+    weights: jax.Array
+    log_probs: jax.Array  # ln π(A|S)
+    log_ratio: jax.Array
+    ratio: jax.Array  # π(A|S)/π_old(A|S)
+
+
+def samples(agent, outputs, values, minibatch, normalize_advantages: bool,
+            reference_outputs=None) -> Samples:
+    recurrent = agent.recurrent
+    actions, old_log_probs, old_values, advantages, targets, weights = (
+        flat(x, recurrent) for x in (minibatch.actions, minibatch.log_probs, minibatch.values,
+                                     minibatch.advantages, minibatch.targets, minibatch.weights))
+    old_outputs = (flat(minibatch.policy_outputs, recurrent) if reference_outputs is None
+                   else reference_outputs)
+    log_probs = log_prob(agent.action_spec, outputs, actions)
+    weights = weights * weights.size / jnp.maximum(jnp.sum(weights), 1.0)
+    if normalize_advantages:
+        mean = jnp.mean(advantages * weights)
+        std = jnp.sqrt(jnp.mean(weights * (advantages - mean) ** 2))
+        advantages = (advantages - mean) / (std + 1e-8)
+    log_ratio = log_probs - old_log_probs
+    return Samples(outputs, values, actions, old_log_probs, old_values, old_outputs, advantages,
+                   targets, weights, log_probs, log_ratio, jnp.exp(log_ratio))
+
+
+def value_loss(s: Samples, clip_eps: float | None = None):
+    """½ mean((G − v)²), or PPO's clipped form ½ mean(max((v − G)², (v_clip − G)²)) with
+    v_clip = v_old + clip(v − v_old, ±ε) (Huang et al. 2022, detail 9)."""
+    if clip_eps is None:
+        return td_value_loss(s.values, s.targets, s.weights)
+    clipped = s.old_values + jnp.clip(s.values - s.old_values, -clip_eps, clip_eps)
+    return 0.5 * jnp.mean(s.weights * jnp.maximum(
+        (s.values - s.targets) ** 2, (clipped - jax.lax.stop_gradient(s.targets)) ** 2))
+
+
+def entropies(agent, s: Samples):
+    """H[π(·|S)] of every sample."""
+    return entropy(agent.action_spec, s.outputs)
+
+
+def kl(agent, s: Samples):
+    """mean KL(π_old(·|S) ‖ π(·|S)), exact, with π_old (or the reference) held constant."""
+    return jnp.mean(s.weights * kl_divergence(agent.action_spec,
+                                              jax.lax.stop_gradient(s.old_outputs), s.outputs))
+
+
+def actor_critic_loss(policy_loss, value, sample_entropies, s: Samples, hyper):
+    """L = L_π + c_v L_v − c_H H[π]."""
+    return (policy_loss + hyper["value_coef"] * value
+            + hyper["entropy_coef"] * entropy_loss(sample_entropies, s.weights))
+
+
+def metrics(s: Samples, policy_loss, value, sample_entropies, divergence) -> dict:
+    return {
+        "policy_loss": policy_loss,
+        "value_loss": value,
+        "entropy": jnp.mean(s.weights * sample_entropies),
+        # KL(π_old‖π) ≈ E[(r − 1) − ln r] (Schulman's unbiased, non-negative estimator).
+        "approx_kl": jnp.mean(s.weights * ((s.ratio - 1.0) - s.log_ratio)),
+        "kl": divergence,
+    }

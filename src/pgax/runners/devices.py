@@ -1,0 +1,88 @@
+"""Runs spread over the host's devices: padding to whole rows of devices, and `shard_map`.
+
+With one CPU device per core (`pgax.process.configure`), each device executes its block of
+the vmapped runs on its own thread, and a device holding one run runs it unbatched.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def lanes(runs: int, devices: int | None = None) -> int:
+    """How many runs to compute so that they divide evenly over the devices they fill: the
+    runs themselves when there are no more of them than devices (one each), else the fewest
+    whole rows of `ceil(runs / devices)` per device (17 runs on 16 devices: 18)."""
+    devices = len(jax.local_devices()) if devices is None else devices
+    if runs <= devices:
+        return runs
+    per_device = math.ceil(runs / devices)
+    return per_device * math.ceil(runs / per_device)
+
+
+def pad_runs(x, count: int):
+    """x [runs, ...] with its last run repeated up to `count` runs."""
+    extra = count - x.shape[0]
+    return x if extra == 0 else jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])
+
+
+def run_sharding(runs: int):
+    """A sharding of a leading axis of `runs` over as many devices as divide it; None when
+    fewer than two would be used."""
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    devices = jax.local_devices()
+    count = max(d for d in range(1, len(devices) + 1) if runs % d == 0)
+    if count < 2:
+        return None
+    return NamedSharding(Mesh(np.array(devices[:count]), ("runs",)), PartitionSpec("runs"))
+
+
+def over_runs(fn, runs: int):
+    """`fn` over a leading axis of runs: vmapped, or for a single run applied to it unbatched.
+
+    A vmapped network whose parameters differ per run multiplies by batched dot products,
+    which XLA's CPU backend runs far slower than plain ones when the matrices are small: a
+    recurrent PPO's loop over time trained at 3.8k steps/s vmapped over one run, 9.6k unbatched.
+    """
+    if runs > 1:
+        return jax.vmap(fn)
+
+    def single(*arguments):
+        outputs = fn(*jax.tree.map(lambda x: x[0], arguments))
+        return jax.tree.map(lambda x: jnp.expand_dims(x, 0), outputs)
+
+    return single
+
+
+def over_device_runs(fn, runs: int, sharding, inputs: int):
+    """`fn` over a leading axis of runs split over `sharding`'s devices: each device applies
+    `over_runs` to its own block, so with one run per device it runs that run unbatched.
+
+    Left to jit, a vmapped program over 2 runs on 2 devices is partitioned as one batched
+    program, with the batched dots and convolutions `over_runs` avoids: 2 seeds of CartPole
+    PPO trained at 1.5× one seed's steps/s, and of MinAtar PPO at 1.0×."""
+    if sharding is None:
+        return over_runs(fn, runs)
+    from jax.sharding import PartitionSpec
+
+    mesh = sharding.mesh
+    specs = dict(mesh=mesh, in_specs=(PartitionSpec("runs"),) * inputs,
+                 out_specs=PartitionSpec("runs"))
+    if hasattr(jax, "shard_map"):  # JAX ≥ 0.7
+        return jax.shard_map(over_runs(fn, runs // mesh.size), check_vma=False, **specs)
+    from jax.experimental.shard_map import shard_map
+
+    return shard_map(over_runs(fn, runs // mesh.size), check_rep=False, **specs)
+
+
+def jit_kwargs(sharding, inputs: int) -> dict:
+    """jit's in/out shardings for a function whose every argument and result is split over
+    the runs (nothing when there is no sharding)."""
+    if sharding is None:
+        return {}
+    return dict(in_shardings=(sharding,) * inputs, out_shardings=sharding)

@@ -1,0 +1,57 @@
+"""What the trainer needs of a runner (pgax.training.trainer.Trainer drives any of them).
+
+A runner holds the state of every run it trains (the runs of a seed × sweep grid) and:
+
+- `compile()`: compiles what it can ahead of time (the trainer times it apart from training);
+- `train_and_evaluate(index, report)`: trains chunk `index` of the schedule and evaluates;
+  returns (metrics {name: [iterations, runs]}, returns [runs, episodes]); it may call
+  `report(steps_per_run)` inside the chunk, for progress;
+- `state_arrays()` / `load_state(arrays, meta, first_chunk)`: its state as named pytrees of
+  arrays (and a JSON-able `state_meta()`), for checkpoints;
+- `agent_states()`: every run's agent state, stacked over runs, on the host;
+- `final_state()`: what `Run.final_state` holds (has `.agent`);
+- `compile_seconds`: compilation done so far, including any inside training;
+- `runs`, `kind` ("compiled", "host", ...), `env_name`, `agent`, and `close()`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+
+class TrainingRunner(Protocol):
+    kind: str
+    runs: int
+    env_name: str
+    agent: object
+    compile_seconds: float
+
+    def compile(self) -> None: ...
+
+    def train_and_evaluate(self, index: int, report: Callable[[float], None]
+                           ) -> tuple[dict[str, np.ndarray], np.ndarray]: ...
+
+    def state_arrays(self) -> dict: ...
+
+    def state_meta(self) -> dict: ...
+
+    def load_state(self, arrays: dict, meta: dict, first_chunk: int) -> None: ...
+
+    def agent_states(self): ...
+
+    def final_state(self): ...
+
+    def close(self) -> None: ...
+
+
+def episode_metrics(return_sum, episodes, length_sum, xp=np) -> dict:
+    """The mean return and length of the episodes that ended in an iteration (NaN if none),
+    and how many ended: the one definition both runners report."""
+    return {
+        "episode_return": xp.where(episodes > 0, return_sum / xp.maximum(episodes, 1), xp.nan),
+        "episode_length": xp.where(episodes > 0, length_sum / xp.maximum(episodes, 1), xp.nan),
+        "episodes": episodes,
+    }

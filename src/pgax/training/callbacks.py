@@ -1,0 +1,197 @@
+"""Callbacks on the training loop: everything that observes a run, or may stop it.
+
+    class Watch(pgax.training.Callback):
+        def on_evaluation(self, event):
+            print(event.steps, event.returns.mean())    # returns [runs, episodes]
+            if event.returns.mean() >= 475:
+                event.stop()
+
+    pgax.train("ppo", "CartPole-v1", 300_000, callbacks=[Watch()])
+
+A callback overrides any of `on_start(trainer)`, `on_iterations(trainer, steps)` (a host
+runner reports inside a chunk, for a smooth progress bar), `on_evaluation(event)` and
+`on_end(trainer)`. Callbacks run in the order of their `order` (lower first; equal orders
+keep the order given): stopping rules first (−100), the user's at 0, checkpoints last (100),
+so a checkpoint knows whether the run is about to stop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Evaluation:
+    """What a callback sees after each chunk: the chunk's index, the steps done per run, the
+    chunk's metrics [iterations, runs] and the evaluation's returns [runs, episodes]."""
+
+    trainer: object
+    index: int
+    steps: int
+    metrics: dict
+    returns: np.ndarray
+
+    @property
+    def params(self):
+        """Every run's network parameters now, stacked over runs (on the host)."""
+        return self.trainer.runner.agent_states().params
+
+    @property
+    def agent_states(self):
+        return self.trainer.runner.agent_states()
+
+    @property
+    def mean_return(self) -> float:
+        return float(np.mean(self.returns))
+
+    def stop(self) -> None:
+        """End training after this evaluation (the checkpoint marks the run finished)."""
+        self.trainer.stopping = True
+
+    @property
+    def stopping(self) -> bool:
+        """Whether this is the last evaluation: asked to stop, or the last chunk."""
+        return self.trainer.stopping or self.index + 1 == self.trainer.schedule.chunks
+
+
+class Callback:
+    order = 0
+
+    def on_start(self, trainer) -> None:
+        pass
+
+    def on_iterations(self, trainer, steps: float) -> None:
+        pass
+
+    def on_evaluation(self, event: Evaluation) -> None:
+        pass
+
+    def on_end(self, trainer) -> None:
+        pass
+
+
+class StopAtReturn(Callback):
+    """Stop at the first evaluation whose mean return over runs and episodes reaches
+    `threshold`; the trainer records the wall-clock time (`solved_at_s`)."""
+
+    order = -100
+
+    def __init__(self, threshold: float):
+        self.threshold = float(threshold)
+
+    def on_evaluation(self, event: Evaluation) -> None:
+        if event.mean_return >= self.threshold:
+            event.trainer.mark_solved()
+            event.stop()
+
+
+class OnEval(Callback):
+    """Calls `function(steps, returns[runs, episodes])` after every evaluation."""
+
+    def __init__(self, function):
+        self.function = function
+
+    def on_evaluation(self, event: Evaluation) -> None:
+        self.function(event.steps, event.returns)
+
+
+class ProgressBar(Callback):
+    """A rich progress bar: steps per run, steps/s over all runs, the latest return."""
+
+    order = 50
+
+    def __init__(self, description: str):
+        self.description = description
+        self.progress = None
+
+    def on_start(self, trainer) -> None:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.progress = Progress(
+            TextColumn("{task.description}"), BarColumn(),
+            TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
+            TextColumn("{task.fields[rate]}"), TextColumn("{task.fields[ret]}"),
+            TimeElapsedColumn())
+        self.progress.__enter__()
+        self.task = self.progress.add_task(self.description,
+                                           total=trainer.schedule.total_steps, rate="", ret="")
+        self.last_return = float("nan")
+        if trainer.history.eval_returns:
+            self.last_return = float(np.mean(trainer.history.eval_returns[-1]))
+            self._show(trainer, trainer.history.eval_steps[-1])
+
+    def _show(self, trainer, steps: float) -> None:
+        elapsed = trainer.train_seconds()
+        rate = steps * trainer.runner.runs / elapsed if elapsed > 0 else float("nan")
+        self.progress.update(self.task, completed=steps, rate=f"{rate:,.0f} steps/s",
+                             ret=f"eval return {self.last_return:.1f}")
+
+    def on_iterations(self, trainer, steps: float) -> None:
+        self._show(trainer, steps)
+
+    def on_evaluation(self, event: Evaluation) -> None:
+        self.last_return = event.mean_return
+        self._show(event.trainer, event.steps)
+
+    def on_end(self, trainer) -> None:
+        if self.progress is not None:
+            self.progress.__exit__(None, None, None)
+            self.progress = None
+
+
+class TensorBoard(Callback):
+    """TensorBoard event files in `directory` as training goes (pgax.io.tensorboard):
+    `train/NAME` averaged over runs, `train_runs/NAME/run_R` per run, `eval/...`."""
+
+    def __init__(self, directory):
+        self.directory = Path(directory)
+        self.log = None
+
+    def on_start(self, trainer) -> None:
+        if trainer.first_chunk >= trainer.schedule.chunks:
+            return  # a finished run resumed: nothing to add
+        from pgax.io.tensorboard import TensorBoardLog
+
+        self.log = TensorBoardLog(self.directory, trainer.schedule.steps_per_iteration,
+                                  trainer.runner.runs)
+
+    def on_evaluation(self, event: Evaluation) -> None:
+        if self.log is None:
+            return
+        self.log.iterations(event.index * event.trainer.schedule.chunk, event.metrics)
+        self.log.evaluation(event.steps, event.returns)
+
+    def on_end(self, trainer) -> None:
+        if self.log is not None:
+            self.log.close()
+            self.log = None
+
+
+class MetricsCSV(Callback):
+    """`path` (metrics.csv) rewritten atomically after every evaluation with every iteration
+    so far: steps, run, and each metric."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    def on_evaluation(self, event: Evaluation) -> None:
+        from pgax.training.results import write_metrics_csv
+
+        write_metrics_csv(self.path, event.trainer.history.metrics(),
+                          event.trainer.schedule.steps_per_iteration)
+
+
+class Checkpoint(Callback):
+    """The training checkpoint (`checkpoint.safetensors` in a directory) after every
+    evaluation, written atomically: the runner's whole state and the history so far."""
+
+    order = 100
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    def on_evaluation(self, event: Evaluation) -> None:
+        event.trainer.save_checkpoint(self.path, finished=event.stopping)

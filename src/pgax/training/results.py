@@ -1,0 +1,133 @@
+"""`Run`: what a finished `pgax.train` returns, and what it writes to disk."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from pgax.agents.base import ActorCriticAgent, AgentConfig
+
+
+@dataclasses.dataclass
+class Run:
+    """A finished training run: per-iteration metrics and evaluations for every seed."""
+
+    algo: str
+    env: str
+    config: AgentConfig
+    seeds: int
+    sweep: dict[str, list[float]]
+    steps: int  # environment steps per run
+    metrics: dict[str, np.ndarray]  # name -> [iterations, runs]
+    eval_steps: np.ndarray  # [evals]
+    eval_returns: np.ndarray  # [evals, runs, episodes]
+    wall_clock_s: float
+    compile_s: float
+    train_s: float
+    final_state: object = dataclasses.field(repr=False, default=None)  # .agent: stacked
+    solved_at_s: float | None = None
+    greedy_eval: bool = True
+    runner: str = "compiled"  # or "host": environments stepped in Python
+    agent: ActorCriticAgent | None = dataclasses.field(repr=False, default=None)
+
+    @property
+    def runs(self) -> int:
+        return self.eval_returns.shape[1]
+
+    @property
+    def steps_per_second(self) -> float:
+        """Environment steps of all runs per second of training (compilation excluded)."""
+        done = self.eval_steps[-1] if len(self.eval_steps) else 0
+        return float(done * self.runs / self.train_s) if self.train_s > 0 else float("nan")
+
+    def params(self, run: int = 0):
+        """The network parameters of one run at the end (e.g. a reference for kl_pg)."""
+        return jax.tree.map(lambda x: x[run], self.final_state.agent.params)
+
+    @property
+    def eval_return_per_seed(self) -> list[float]:
+        return [float(x) for x in self.eval_returns[-1].mean(axis=-1)]
+
+    @property
+    def eval_return_mean(self) -> float:
+        return float(np.mean(self.eval_return_per_seed))
+
+    @property
+    def eval_return_iqm(self) -> float:
+        """Interquartile mean of the last evaluation's episode returns over all runs: the
+        mean of the middle 50 % (Agarwal et al. 2021, arXiv 2108.13264)."""
+        values = np.sort(self.eval_returns[-1].ravel())
+        cut = len(values) // 4
+        return float(np.mean(values[cut:len(values) - cut]))
+
+    @property
+    def eval_return_std(self) -> float:
+        return float(np.std(self.eval_return_per_seed))
+
+    def summary(self) -> dict:
+        return {
+            "algo": self.algo,
+            "env": self.env,
+            "steps": int(self.eval_steps[-1]) if len(self.eval_steps) else 0,
+            "seeds": self.seeds,
+            "sweep": self.sweep,
+            "eval_return_per_seed": self.eval_return_per_seed,
+            "eval_episode_returns": [[float(x) for x in run] for run in self.eval_returns[-1]],
+            "eval_return_iqm": self.eval_return_iqm,
+            "eval_return_mean": self.eval_return_mean,
+            "eval_return_std": self.eval_return_std,
+            "eval_episodes": int(self.eval_returns.shape[-1]),
+            "eval_policy": "greedy" if self.greedy_eval else "stochastic",
+            "wall_clock_s": self.wall_clock_s,
+            "compile_s": self.compile_s,
+            "train_s": self.train_s,
+            "steps_per_second": self.steps_per_second,
+            "solved_at_s": self.solved_at_s,
+            "runner": self.runner,
+            "config": dataclasses.asdict(self.config),
+        }
+
+    def save(self, out) -> Path:
+        """Write results.json, metrics.csv, learning_curve.png and agent.safetensors (every
+        run's final agent state: parameters, normalisation statistics, optimiser state) to
+        `out`, each atomically; `load_agent(out)` reads the last back."""
+        from pgax.io.checkpoint import save_agent_state
+        from pgax.io.files import write_json
+        from pgax.io.plots import learning_curve
+
+        out = Path(out)
+        write_json(out / "results.json", self.summary())
+        if self.final_state is not None and self.agent is not None:
+            save_agent_state(out / "agent.safetensors", self.final_state.agent, {
+                "algo": self.algo, "env": self.env, "runs": self.runs,
+                "config": dataclasses.asdict(self.config),
+                "action_spec": dataclasses.asdict(self.agent.action_spec),
+                "observation_shape": list(self.agent.observation_shape)})
+        write_metrics_csv(out / "metrics.csv", self.metrics,
+                          self.config.steps_per_iteration)
+        learning_curve(self, out / "learning_curve.png")
+        return out
+
+
+def write_metrics_csv(path, metrics: dict, steps_per_iteration: int) -> None:
+    """metrics [iterations, runs] as rows (steps, run, metric...), written atomically."""
+    from pgax.io.files import write_csv
+
+    names = sorted(metrics)
+    if not names:
+        return
+    iterations, runs = np.shape(metrics[names[0]])
+    table = np.stack([np.asarray(metrics[n], np.float64) for n in names], axis=-1).tolist()
+    rows = [[(i + 1) * steps_per_iteration, r, *table[i][r]]
+            for i in range(iterations) for r in range(runs)]
+    write_csv(path, ["steps", "run", *names], rows)
+
+
+@dataclasses.dataclass
+class FinalStates:
+    """The final agent states of a run's runs, stacked over runs."""
+
+    agent: object

@@ -1,0 +1,130 @@
+"""From (algorithm, environment, config) to a runner the trainer can drive, with the checks
+every runner makes before it builds an agent."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+from pgax import env_ids
+from pgax.agents import make_agent
+from pgax.errors import ConfigError
+
+
+def check_counts(**counts) -> None:
+    for name, value in counts.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"{name} is {value!r}; it must be an integer >= 1.")
+
+
+def check_sweep(sweep, config) -> dict[str, list[float]]:
+    """`sweep` as {field: [values]}: fields the config's algorithm can vary between vmapped
+    runs, equal-length lists (zipped, not crossed)."""
+    sweep = dict(sweep or {})
+    allowed = type(config).SWEEPABLE
+    for name, values in sweep.items():
+        if name not in allowed:
+            raise ConfigError(
+                f"sweep names {name!r}; the hyper-parameters of {config.name} that can be "
+                f"swept in one compiled run are {', '.join(allowed)}.")
+        if not list(values):
+            raise ConfigError(f"sweep gives no values for {name!r}; give at least one.")
+    if len({len(v) for v in sweep.values()}) > 1:
+        raise ConfigError("sweep lists have different lengths; give the same number of values "
+                          "for every swept hyper-parameter (they are zipped, not crossed).")
+    return {k: [float(v) for v in vs] for k, vs in sweep.items()}
+
+
+def with_bounds(config, spec):
+    """The action spec as the agent uses it: a Box squashed by tanh if the network says so."""
+    if config.network.action_bounds == "tanh" and not spec.discrete:
+        return dataclasses.replace(spec, bounds="tanh")
+    return spec
+
+
+def check_agent_fits(config, spec, shape, name: str, episode_limit) -> None:
+    """The checks every runner makes before building an agent for an environment."""
+    network, algo = config.network, config.name
+    if network.action_bounds == "tanh" and not spec.discrete:
+        if not all(math.isfinite(b) for b in spec.low + spec.high):
+            raise ConfigError(
+                f"action_bounds='tanh' maps actions into a bounded box; {name}'s action space "
+                f"has bounds {spec.low}..{spec.high}; use action_bounds='clip'.")
+    if network.torso != "mlp" and len(shape) != 3:
+        raise ConfigError(
+            f"torso is {network.torso!r}, which needs image observations [H, W, C]; {name} "
+            f"observes shape {shape}; use torso='mlp'.")
+    if spec.kind not in type(config).ACTIONS:
+        kinds = {"discrete": "Discrete", "multi_discrete": "MultiDiscrete", "continuous": "Box"}
+        raise ConfigError(
+            f"{algo} handles {', '.join(kinds[k] for k in type(config).ACTIONS)} action spaces; "
+            f"{name} has a {kinds[spec.kind]} action space. Use it on another environment "
+            "(Pendulum-v1, MountainCarContinuous-v0 for Box), or ppo/a2c/reinforce.")
+    if (type(config).EPISODIC and episode_limit is not None
+            and config.rollout_length < episode_limit):
+        raise ConfigError(
+            f"rollout_length is {config.rollout_length} with Monte-Carlo returns, but {name}'s "
+            f"episodes last up to {episode_limit} steps; set rollout_length >= {episode_limit} "
+            "so that every episode can end inside a rollout.")
+
+
+def make_runner(env, config):
+    """(CompiledRunner, env name) for a JAX environment: an id, or an (env, params) pair."""
+    from pgax import envs
+    from pgax.runners.compiled import CompiledRunner
+
+    parsed = env_ids.parse(env)
+    if parsed.on_host:
+        raise ConfigError(f"{env!r} is stepped on the host; a compiled runner needs a pgax or "
+                          "gymnax id, or an (env, params) pair.")
+    environment, env_params = envs.make(env) if isinstance(env, str) else env
+    spec = with_bounds(config, envs.action_spec(environment, env_params))
+    shape = envs.observation_shape(environment, env_params)
+    check_agent_fits(config, spec, shape, parsed.name,
+                     getattr(env_params, "max_steps_in_episode", None))
+    return CompiledRunner(make_agent(config, spec, shape), environment, env_params), parsed.name
+
+
+def host_env_name(env) -> str:
+    """The environment as a checkpoint's identity names it: the id, or the factory's module
+    and qualified name (a lambda is '<lambda>', so two lambdas are not told apart)."""
+    if isinstance(env, str):
+        return env
+    factory = env.func if isinstance(env, functools.partial) else env
+    module = getattr(factory, "__module__", None) or type(factory).__module__
+    name = getattr(factory, "__qualname__", None) or type(factory).__qualname__
+    return f"{module}.{name}"
+
+
+def training_runner(env, config, schedule, *, seeds: int, seed: int, sweep: dict,
+                    eval_episodes: int, greedy_eval: bool, initial_params=None,
+                    reference_params=None, vectorization: str = "serial"):
+    """The runner for `env`: compiled for pgax and gymnax ids and (env, params) pairs, host
+    for Gymnasium and envpool ids and environment factories (pgax.env_ids.parse)."""
+    if not env_ids.parse(env).on_host:
+        from pgax.runners.compiled import CompiledTraining
+
+        runner, name = make_runner(env, config)
+        return CompiledTraining(runner, name, schedule, seeds, seed, sweep, eval_episodes,
+                                greedy_eval, initial_params, reference_params)
+    if sweep or initial_params is not None or reference_params is not None:
+        raise ConfigError(
+            "sweep, initial_params and reference_params need the compiled runner; "
+            f"{env!r} is stepped on the host, one run at a time.")
+    from pgax.envs.host import action_spec_of, make_host
+    from pgax.runners.host import HostRunner
+    from pgax.runners.host_training import HostTraining
+
+    def env_factory(count, env_seed, vectorization):
+        return make_host(env, config.num_envs if count is None else count, seed=env_seed,
+                         vectorization=vectorization)
+
+    def runner_for(train_envs):
+        spec = with_bounds(config, action_spec_of(train_envs.action_space, train_envs.name))
+        shape = train_envs.observation_shape
+        check_agent_fits(config, spec, shape, train_envs.name, train_envs.max_episode_steps)
+        return HostRunner(make_agent(config, spec, shape), train_envs)
+
+    return HostTraining(runner_for, env_factory, schedule, seeds, seed, eval_episodes,
+                        greedy_eval, vectorization)
