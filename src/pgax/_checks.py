@@ -3,6 +3,8 @@ allowed, raised as ConfigError (DESIGN.md, "Errors")."""
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 
 from pgax.errors import ConfigError
@@ -41,3 +43,31 @@ def check_choice(name: str, value, allowed) -> None:
     if value not in allowed:
         raise ConfigError(
             f"{name} is {value!r}; it must be one of {', '.join(repr(a) for a in allowed)}.")
+
+
+_DEFERRED = contextvars.ContextVar("pgax_validation_deferred", default=False)
+
+
+@contextlib.contextmanager
+def validation_deferred():
+    """Inside, configs skip their checks: the CLI builds them while parsing (where a parser
+    would report the error its own way) and checks them afterwards with `validated`."""
+    token = _DEFERRED.set(True)
+    try:
+        yield
+    finally:
+        _DEFERRED.reset(token)
+
+
+def validating() -> bool:
+    """Whether a config's __post_init__ should check its fields now."""
+    return not _DEFERRED.get()
+
+
+def validated(config):
+    """`config` built again with every check, nested dataclass configs first."""
+    import dataclasses
+
+    nested = {f.name: validated(getattr(config, f.name)) for f in dataclasses.fields(config)
+              if dataclasses.is_dataclass(getattr(config, f.name))}
+    return dataclasses.replace(config, **nested)

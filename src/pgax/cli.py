@@ -1,24 +1,167 @@
-"""The `pgax` command line.
+"""The `pgax` command line, generated from the registered algorithms' configs.
 
     pgax train ALGO [--env ID] [--steps N] [--seeds K] [--out DIR] [--learning-rate A] ...
     pgax solve [short-corridor] [--steps N] [--learning-rate A] [--out DIR]
     pgax experiment NAME [--runs N] [--out DIR] [--seed S]
+    pgax --version
 
-Errors a user can cause print one sentence and exit with status 2, without a traceback.
+`pgax train ALGO` has a flag for every field of ALGO's config and of its network (tyro over
+the dataclasses: the field's docstring is its help, its default the algorithm's, after the
+preset of --env), so nothing is declared twice. Errors a user can cause print one sentence
+naming the flag and exit with status 2, without a traceback.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
+import re
 import sys
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import tyro
 
+from pgax._checks import validated, validating, validation_deferred
 from pgax.errors import ConfigError, PgaxError
 from pgax.io.files import write_atomic
+
+
+def whole_number(text: str) -> int:
+    """An integer written as 300000, 300_000, 3e5 or 1e6 (a whole number, not 2.5e5...)."""
+    try:
+        value = float(text.replace("_", ""))
+    except ValueError as error:
+        raise ValueError(f"{text!r} is not a number") from error
+    if not value.is_integer():
+        raise ValueError(f"{text!r} is not a whole number")
+    return int(value)
+
+
+Steps = Annotated[int, tyro.constructors.PrimitiveConstructorSpec(
+    nargs=1, metavar="INT", instance_from_str=lambda args: whole_number(args[0]),
+    is_instance=lambda value: isinstance(value, int) and not isinstance(value, bool),
+    str_from_instance=lambda value: [str(value)])]
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainOptions:
+    """What a training run does, apart from the algorithm's hyper-parameters."""
+
+    env: str = "CartPole-v1"
+    """environment id: a pgax or gymnax id (CartPole-v1, Pendulum-v1, Breakout-MinAtar, ...),
+    compiled end to end; or any Gymnasium id (HalfCheetah-v5 with pgax[mujoco], ALE/Pong-v5
+    with pgax[atari]), 'envpool:TASK' or 'gymnasium:ID', stepped on the host"""
+    preset: Literal["auto", "classic", "mujoco", "atari", "minatar", "none"] = "auto"
+    """published hyper-parameters of a family (docs/host.md), under any flags given here, and
+    shown as the defaults below; auto recognises the family from --env, none applies nothing"""
+    vectorization: Literal["serial", "sync", "async"] = "serial"
+    """host environments: an in-process loop, Gymnasium's SyncVectorEnv, or AsyncVectorEnv"""
+    steps: Steps = 300_000
+    """environment steps per seed (3e5 and 300_000 are accepted)"""
+    seeds: int = 3
+    """independent runs: vmapped in one compiled program, or in turn on the host"""
+    seed: int = 0
+    """seed of the first run's key; the same seed gives the same parameters"""
+    out: Path | None = None
+    """output directory (default: runs/ALGO-ENV); checkpoint.safetensors is written there
+    after every evaluation"""
+    resume: bool = False
+    """carry on from --out's checkpoint.safetensors, with the same arguments: a compiled run
+    ends exactly as an uninterrupted one; a host run keeps its agents and step count and
+    starts fresh episodes"""
+    tensorboard: bool = True
+    """write TensorBoard event files to --out/tensorboard as training goes
+    (tensorboard --logdir DIR)"""
+    evals: int = 10
+    """evaluations during training (each after a compiled chunk of training)"""
+    eval_episodes: int = 16
+    """evaluation episodes per seed at each evaluation"""
+    greedy_eval: bool = True
+    """evaluate the greedy policy (argmax / mean action); --no-greedy-eval samples from π"""
+    stop_at_return: float | None = None
+    """stop at the first evaluation whose mean return over seeds reaches this"""
+    progress: bool = True
+    """show a progress bar"""
+
+
+@dataclasses.dataclass(frozen=True)
+class ReferenceOption:
+    reference: Path | None = None
+    """a trained run's directory (or its agent.safetensors): its run 0 is the fixed
+    reference policy the KL is measured to, and training starts from it (default: the
+    initial policy)"""
+
+
+def train_command(algo: str, defaults=None) -> type:
+    """The dataclass `pgax train ALGO` parses: TrainOptions and ALGO's config (flat flags)."""
+    from pgax.agents import ActorCriticAgent, get
+
+    algorithm = get(algo)
+    bases = (TrainOptions,)
+    if algorithm.agent.with_reference is not ActorCriticAgent.with_reference:
+        bases = (TrainOptions, ReferenceOption)
+    config_type = Annotated[algorithm.config, tyro.conf.OmitArgPrefixes,
+                            tyro.conf.arg(name="hyper-parameters")]
+    return dataclasses.make_dataclass(
+        f"train_{algo}", [("config", config_type, dataclasses.field(
+            default_factory=algorithm.config))],
+        bases=tuple(reversed(bases)), frozen=True)
+
+
+def train_out(algo: str, options) -> Path:
+    """--out, or runs/ALGO-ENV."""
+    default = Path("runs") / f"{algo}-{options.env.replace('/', '-').replace(':', '-')}"
+    return options.out if options.out is not None else default
+
+
+def _reference_params(path: Path):
+    """Run 0's network parameters of a saved run (a directory or its agent.safetensors)."""
+    import jax
+
+    from pgax.api import load_agent
+
+    directory = path.parent if path.suffix == ".safetensors" else path
+    _, state = load_agent(directory)
+    return jax.tree.map(lambda x: x[0], state.params)
+
+
+def run_train(algo: str, options) -> dict:
+    from rich.console import Console
+    from rich.table import Table
+
+    from pgax.api import train
+
+    out = train_out(algo, options)
+    extra = {}
+    if getattr(options, "reference", None) is not None:
+        extra["reference_params"] = _reference_params(options.reference)
+    run = train(algo, options.env, options.steps, options.seeds, seed=options.seed,
+                evals=options.evals, eval_episodes=options.eval_episodes,
+                greedy_eval=options.greedy_eval, stop_at_return=options.stop_at_return,
+                config=options.config, vectorization=options.vectorization, checkpoint=out,
+                resume=options.resume,
+                tensorboard=out / "tensorboard" if options.tensorboard else None,
+                progress=options.progress, **extra)
+    run.save(out)
+    summary = run.summary()
+    table = Table(title=f"{algo} on {run.env}: {summary['steps']:,} steps × {run.runs} runs")
+    table.add_column("seed", justify="right")
+    table.add_column(f"eval return ({summary['eval_policy']})", justify="right")
+    for index, value in enumerate(summary["eval_return_per_seed"]):
+        table.add_row(str(index), f"{value:.1f}")
+    table.add_row("mean ± std",
+                  f"{summary['eval_return_mean']:.1f} ± {summary['eval_return_std']:.1f}")
+    console = Console()
+    console.print(table)
+    console.print(
+        f"compile {summary['compile_s']:.1f} s, train {summary['train_s']:.1f} s, "
+        f"{summary['steps_per_second']:,.0f} steps/s over all runs, wall clock "
+        f"{summary['wall_clock_s']:.1f} s; wrote {out}/results.json, metrics.csv, "
+        "learning_curve.png, agent.safetensors, checkpoint.safetensors"
+        + (", tensorboard/" if options.tensorboard else ""))
+    return summary
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,6 +181,8 @@ class Solve:
     """directory for summary.json and value_curve.png; None writes nothing"""
 
     def __post_init__(self):
+        if not validating():
+            return
         if self.steps < 1:
             raise ConfigError(f"--steps is {self.steps}; it must be an integer >= 1.")
         if not self.learning_rate > 0:
@@ -49,152 +194,6 @@ class Solve:
                 f"--initial-right-probability is {self.initial_right_probability}; it must be "
                 "strictly between 0 and 1."
             )
-
-
-@dataclasses.dataclass(frozen=True)
-class Train:
-    """Train a deep agent: on a JAX-native environment the whole loop is compiled and seeds are
-    vmapped; on a Gymnasium/envpool environment only its stepping runs in Python. Writes
-    results.json, metrics.csv, learning_curve.png, agent.safetensors and TensorBoard events
-    (tensorboard/) to --out and prints a table; checkpoint.safetensors there after every
-    evaluation lets --resume carry on. XLA
-    runs on one core for an MLP agent that is one program at a time (a host run, or one
-    compiled seed), and on every core when compiled seeds are vmapped, one device each, or
-    the torso is a CNN: the faster choice each way (PGAX_XLA_CORES=N decides instead).
-    Hyper-parameters left unset take the algorithm's defaults (see docs/agents.md)."""
-
-    algo: tyro.conf.Positional[Literal["ppo", "ppo_kl", "trpo", "kl_pg", "a2c", "reinforce",
-                                       "cacla"]]
-    """the algorithm: ppo (clipped surrogate), ppo_kl (PPO's adaptive KL penalty), trpo
-    (natural gradient in a KL trust region), kl_pg (policy gradient with a KL penalty; from the
-    CLI toward the initial policy, from pgax.train toward any reference_params), a2c (n-step
-    advantage actor-critic), reinforce (Monte-Carlo returns with a learned baseline), cacla
-    (continuous actor-critic learning automaton; Box actions)"""
-    env: str = "CartPole-v1"
-    """environment id: a pgax or gymnax id (CartPole-v1, Pendulum-v1, Breakout-MinAtar, ...),
-    compiled end to end; or any Gymnasium id (HalfCheetah-v5 with pgax[mujoco], ALE/Pong-v5
-    with pgax[atari]), 'envpool:TASK' or 'gymnasium:ID', stepped on the host"""
-    preset: Literal["auto", "classic", "mujoco", "atari", "minatar", "none"] = "auto"
-    """published hyper-parameters of a family (docs/host.md), under any flags given here;
-    auto recognises the family from --env, none applies nothing"""
-    vectorization: Literal["serial", "sync", "async"] = "serial"
-    """host environments: an in-process loop, Gymnasium's SyncVectorEnv, or AsyncVectorEnv"""
-    steps: int = 300_000
-    """environment steps per seed"""
-    seeds: int = 3
-    """independent runs: vmapped in one compiled program, or one after another on the host"""
-    seed: int = 0
-    """seed of the first run's key; the same seed gives the same parameters"""
-    out: Path | None = None
-    """output directory (default: runs/ALGO-ENV); checkpoint.safetensors is written there
-    after every evaluation"""
-    resume: bool = False
-    """carry on from --out's checkpoint.safetensors, with the same arguments: a compiled run
-    ends exactly as an uninterrupted one; a host run keeps its agent and step count and starts
-    fresh episodes"""
-    tensorboard: bool = True
-    """write TensorBoard event files to --out/tensorboard as training goes
-    (tensorboard --logdir DIR)"""
-    evals: int = 10
-    """evaluations during training (each after a compiled chunk of training)"""
-    eval_episodes: int = 16
-    """evaluation episodes per seed at each evaluation"""
-    greedy_eval: bool = True
-    """evaluate the greedy policy (argmax / mean action); --no-greedy-eval samples from π"""
-    num_envs: int | None = None
-    """parallel environments per seed"""
-    rollout_length: int | None = None
-    """steps per environment in each rollout"""
-    epochs: int | None = None
-    """passes over each rollout"""
-    minibatches: int | None = None
-    """minibatches per epoch"""
-    learning_rate: float | None = None
-    """optimiser step size"""
-    gamma: float | None = None
-    """discount factor γ"""
-    gae_lambda: float | None = None
-    """GAE λ (1 gives n-step / Monte-Carlo advantages)"""
-    clip_eps: float | None = None
-    """PPO clip ε"""
-    entropy_coef: float | None = None
-    """entropy bonus coefficient"""
-    value_coef: float | None = None
-    """value-loss coefficient"""
-    hidden_sizes: tuple[int, ...] | None = None
-    """hidden layer sizes of the MLP torso(s)"""
-    normalize_observations: bool | None = None
-    """keep running observation statistics in the agent state and normalise with them"""
-    normalize_rewards: bool | None = None
-    """scale rewards by the running std of the discounted return"""
-    torso: Literal["mlp", "nature_cnn", "minatar_cnn"] | None = None
-    """network torso (CNNs need image observations)"""
-    shared_torso: bool | None = None
-    """one torso under both the policy and the value head (default: separate torsos)"""
-    std: Literal["fixed", "state_independent", "state_dependent"] | None = None
-    """Gaussian σ: fixed, one learned σ per action dimension, or a learned function σ(s)"""
-    action_bounds: Literal["clip", "tanh"] | None = None
-    """continuous actions: clip the Gaussian sample to the box, or squash it by tanh"""
-    core: Literal["none", "gru", "lstm"] | None = None
-    """recurrent agent state after the torso (ppo, ppo_kl, a2c, reinforce, kl_pg)"""
-    core_size: int | None = None
-    """units of the GRU/LSTM core"""
-    sequence_length: int | None = None
-    """recurrent training sequences of this many steps (default: whole rollouts)"""
-    auxiliary: tuple[Literal["reward", "next_observation"], ...] | None = None
-    """auxiliary predictions from the policy torso (feed-forward agents)"""
-    auxiliary_coef: float | None = None
-    """weight of the auxiliary losses"""
-    progress: bool = True
-    """show a progress bar"""
-
-    def overrides(self) -> dict:
-        names = ("num_envs", "rollout_length", "epochs", "minibatches", "learning_rate", "gamma",
-                 "gae_lambda", "clip_eps", "entropy_coef", "value_coef", "hidden_sizes",
-                 "normalize_observations", "normalize_rewards", "torso", "shared_torso", "std",
-                 "action_bounds", "core", "core_size", "sequence_length", "auxiliary",
-                 "auxiliary_coef")
-        return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
-
-
-def train_out(config: Train) -> Path:
-    """--out, or runs/ALGO-ENV."""
-    default = Path("runs") / f"{config.algo}-{config.env.replace('/', '-').replace(':', '-')}"
-    return config.out if config.out is not None else default
-
-
-def run_train(config: Train) -> dict:
-    from rich.console import Console
-    from rich.table import Table
-
-    from pgax.api import train
-
-    out = train_out(config)
-    run = train(config.algo, config.env, config.steps, config.seeds, seed=config.seed,
-                evals=config.evals, eval_episodes=config.eval_episodes,
-                greedy_eval=config.greedy_eval,
-                preset=None if config.preset == "auto" else config.preset,
-                vectorization=config.vectorization, checkpoint=out, resume=config.resume,
-                tensorboard=out / "tensorboard" if config.tensorboard else None,
-                progress=config.progress, **config.overrides())
-    run.save(out)
-    summary = run.summary()
-    table = Table(title=f"{config.algo} on {run.env}: {summary['steps']:,} steps × {run.runs} runs")
-    table.add_column("seed", justify="right")
-    table.add_column(f"eval return ({summary['eval_policy']})", justify="right")
-    for index, value in enumerate(summary["eval_return_per_seed"]):
-        table.add_row(str(index), f"{value:.1f}")
-    table.add_row("mean ± std",
-                  f"{summary['eval_return_mean']:.1f} ± {summary['eval_return_std']:.1f}")
-    console = Console()
-    console.print(table)
-    console.print(
-        f"compile {summary['compile_s']:.1f} s, train {summary['train_s']:.1f} s, "
-        f"{summary['steps_per_second']:,.0f} steps/s over all runs, wall clock "
-        f"{summary['wall_clock_s']:.1f} s; wrote {out}/results.json, metrics.csv, "
-        "learning_curve.png, agent.safetensors, checkpoint.safetensors"
-        + (", tensorboard/" if config.tensorboard else ""))
-    return summary
 
 
 EXPERIMENT_NAMES = Literal[
@@ -220,6 +219,8 @@ class Experiment:
     """seed of the first run's key; the same seed gives the same numbers"""
 
     def __post_init__(self):
+        if not validating():
+            return
         if self.runs is not None and self.runs < 2:
             raise ConfigError(f"--runs is {self.runs}; it must be an integer >= 2.")
 
@@ -312,18 +313,15 @@ def run_solve(config: Solve) -> dict:
 
 
 def _plot_corridor(path: Path, history, best_p: float, best_value: float) -> None:
-    import io
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
 
+    from pgax.io.files import save_figure
+    from pgax.io.plots import new_figure
     from pgax.mdp import short_corridor_start_value
 
     grid = np.linspace(0.01, 0.99, 491)
-    figure, axis = plt.subplots(figsize=(6.4, 4.0))
+    figure = new_figure((6.4, 4.0))
+    axis = figure.subplots()
     axis.plot(grid, short_corridor_start_value(grid), label="v_π(s0), closed form")
     path_p = np.array([p for _, p, _ in history])
     path_v = np.array([v for _, _, v in history])
@@ -335,59 +333,132 @@ def _plot_corridor(path: Path, history, best_p: float, best_value: float) -> Non
     axis.set_ylabel("value of the start state")
     axis.set_title("Short corridor with switched actions (S&B Example 13.1)")
     axis.legend(loc="lower center")
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
-    plt.close(figure)
-    write_atomic(path, buffer.getvalue())
+    save_figure(figure, path)
 
 
-COMMANDS = {"train": Train, "solve": Solve, "experiment": Experiment}
 
-
-def choose_xla_cores(config: Train) -> int | None:
-    """Start XLA on one core for an MLP agent that runs one program at a time; returns the
-    cores chosen (None: left to XLA, to PGAX_XLA_CORES, or to a backend already running).
+def choose_xla_cores(algo: str, options) -> int | None:
+    """pgax's process settings for this run (pgax.process.configure): XLA on one core for an
+    MLP agent that runs one program at a time, every core otherwise; returns the cores
+    chosen (None: every core, PGAX_XLA_CORES's choice, or a backend already running).
 
     One core is the faster choice for small networks one program at a time: a host-runner
-    run (its seeds go one after another) and a single compiled seed (docs/agents.md, "XLA
-    settings"). Several compiled seeds run side by side on one device per core, and a CNN's
-    convolutions are large enough to gain from every core."""
-    from pgax import _env_ids, _xla, presets
+    run and a single compiled seed. Several compiled seeds run side by side on one device per
+    core, and a CNN's convolutions are large enough to gain from every core."""
+    from pgax import _xla, env_ids, process
 
-    name = presets.family(config.env) if config.preset == "auto" else config.preset
-    torso = config.torso or presets.preset(name, config.algo).get("torso", "mlp")
-    if torso != "mlp":
+    if _xla.backend_running():  # pgax.cli.main called from Python: leave JAX as it is
         return None
-    on_host = _env_ids.runs_on_host(config.env)
-    if on_host is None or (not on_host and config.seeds > 1):
-        return None
-    # An automatic choice: when JAX is already running (pgax.cli.main called from Python),
-    # it quietly stays as it is.
-    return 1 if _xla.use_cores(1, warn=False) else None
+    one_program = env_ids.parse(options.env).on_host or options.seeds == 1
+    cores = 1 if options.config.network.torso == "mlp" and one_program else None
+    applied = process.configure(cores=cores)
+    return applied["cores"] if applied["cores_from"] == "cores" else None
+
+
+def flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def name_flags(message: str, fields) -> str:
+    """A ConfigError's sentence with the field names it mentions written as flags:
+    'learning_rate is -1.0; ...' → '--learning-rate is -1.0; ...'."""
+    for name in sorted(fields, key=len, reverse=True):
+        pattern = rf"(?<![\w-]){re.escape(name)}(?![\w-])" if "_" in name else \
+            rf"^{re.escape(name)}(?= is )|(?<=; ){re.escape(name)}(?= is )"
+        message = re.sub(pattern, flag(name), message)
+    return message
+
+
+def _preset_defaults(algo: str, rest: list[str]):
+    """ALGO's default config under the preset of the --env and --preset in `rest`."""
+    from pgax import presets
+    from pgax.agents import make_config
+
+    peek = argparse.ArgumentParser(add_help=False)
+    peek.add_argument("--env", default=TrainOptions.env)
+    peek.add_argument("--preset", default=TrainOptions.preset)
+    known, _ = peek.parse_known_args(rest)
+    preset = None if known.preset == "auto" else known.preset
+    return make_config(algo, **presets.overrides_for(known.env, algo, preset, {}))
+
+
+def _train_help() -> str:
+    from pgax.agents import algorithms
+
+    lines = ["usage: pgax train ALGO [--env ID] [--steps N] [--seeds K] [flags]", "",
+             "Train a deep agent: on a JAX-native environment the whole loop is compiled and "
+             "seeds are vmapped; on a Gymnasium/envpool environment only its stepping runs in "
+             "Python. 'pgax train ALGO --help' lists ALGO's flags and their defaults.", "",
+             "algorithms:"]
+    for name, algorithm in algorithms().items():
+        lines.append(f"  {name:10s} {algorithm.summary}")
+    return "\n".join(lines)
+
+
+def _fields_of_command(command) -> list[str]:
+    from pgax.agents.registry import NETWORK_FIELDS
+
+    names = [f.name for f in dataclasses.fields(command) if f.name != "config"]
+    config = next(f for f in dataclasses.fields(command) if f.name == "config")
+    config_type = config.type.__origin__ if hasattr(config.type, "__origin__") else config.type
+    names += [f.name for f in dataclasses.fields(config_type) if f.name != "network"]
+    return names + list(NETWORK_FIELDS)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `pgax` command; returns the process exit status."""
-    config = None
+    from pgax.agents import algorithms
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command, algo, options, fields = None, None, None, ()
     try:
-        config = tyro.extras.subcommand_cli_from_dict(
-            COMMANDS, args=argv, prog="pgax",
-            description="pgax: policy-gradient and actor-critic reinforcement learning on JAX.",
-        )
-        if isinstance(config, Train):
-            choose_xla_cores(config)
-            run_train(config)
-        elif isinstance(config, Solve):
+        if argv[:1] in (["--version"], ["-V"]):
+            from pgax import __version__
+
+            print(f"pgax {__version__}")
+            return 0
+        if argv[:1] == ["train"]:
+            if len(argv) < 2 or argv[1] in ("-h", "--help"):
+                print(_train_help())
+                return 0
+            algo = argv[1]
+            if algo not in algorithms():
+                raise ConfigError(f"algorithm {algo!r} is not known; choose one of "
+                                  f"{', '.join(algorithms())}.")
+            rest = argv[2:]
+            command = train_command(algo)
+            fields = _fields_of_command(command)
+            default = command(config=_preset_defaults(algo, rest))
+            with validation_deferred():  # checked below, so an error names its flag
+                options = tyro.cli(command, args=rest, prog=f"pgax train {algo}",
+                                   default=default,
+                                   description=f"{algorithms()[algo].summary}. "
+                                   + (TrainOptions.__doc__ or ""))
+            options = validated(options)
+            choose_xla_cores(algo, options)
+            run_train(algo, options)
+            return 0
+        with validation_deferred():
+            config = tyro.extras.subcommand_cli_from_dict(
+                {"solve": Solve, "experiment": Experiment}, args=argv, prog="pgax",
+                description="pgax: policy-gradient and actor-critic reinforcement learning on "
+                "JAX. Commands: train ALGO (pgax train --help lists the algorithms), solve, "
+                "experiment; pgax --version.")
+        config = validated(config)
+        from pgax import process
+
+        process.configure()
+        if isinstance(config, Solve):
             run_solve(config)
         elif isinstance(config, Experiment):
             run_experiment(config)
     except PgaxError as error:
-        print(f"pgax: error: {error}", file=sys.stderr)
+        print(f"pgax: error: {name_flags(str(error), fields)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         where = ""
-        if isinstance(config, Train):
-            out = train_out(config)
+        if options is not None:
+            out = train_out(algo, options)
             where = (f"; the last checkpoint is in {out}, and the same command with --resume "
                      "carries on from it" if (out / "checkpoint.safetensors").is_file() else
                      "; no checkpoint had been written yet (the first comes with the first "

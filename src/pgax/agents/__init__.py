@@ -11,8 +11,12 @@ epochs, the optimiser) and `terms` (the pieces of a loss).
 
 from __future__ import annotations
 
-# Importing each algorithm's module registers it, in this order.
-from pgax.agents import a2c, cacla, kl_pg, ppo, ppo_kl, reinforce, trpo  # noqa: F401
+# Importing an algorithm's module registers it: in this order, the order `algorithms()` and
+# the CLI list them.
+# isort: off
+from pgax.agents import ppo, ppo_kl, trpo, kl_pg, a2c, reinforce, cacla  # noqa: F401
+# isort: on
+
 from pgax.agents.a2c import A2CAgent, A2CConfig
 from pgax.agents.base import (
     ActorCriticAgent,

@@ -20,7 +20,6 @@ from typing import ClassVar, Literal
 from pgax.agents import terms
 from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields, check_entropy
 from pgax.agents.registry import register
-from pgax.core.losses import policy_gradient_loss
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,22 +43,10 @@ class A2CConfig(AgentConfig):
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
                                             "entropy_coef", "value_coef")
 
-    def __post_init__(self):
-        super().__post_init__()
+    def check(self):
+        super().check()
         check_advantage_fields(self)
         check_entropy(self)
-
-
-def policy_gradient_terms(agent, outputs, values, state, minibatch, normalize_advantages,
-                          reference_outputs=None):
-    """(samples, L_π, L_v, entropies, L) of the score-function loss −mean(sg(A) ln π)."""
-    s = terms.samples(agent, outputs, values, minibatch, normalize_advantages,
-                      reference_outputs)
-    policy_loss = policy_gradient_loss(s.log_probs, s.advantages, s.weights)
-    value_loss = terms.value_loss(s)
-    entropies = terms.entropies(agent, s)
-    total = terms.actor_critic_loss(policy_loss, value_loss, entropies, s, state.hyper)
-    return s, policy_loss, value_loss, entropies, total
 
 
 @dataclasses.dataclass(frozen=True)
@@ -67,7 +54,7 @@ class A2CAgent(ActorCriticAgent):
     config: A2CConfig
 
     def loss_terms(self, outputs, values, state, minibatch, params):
-        s, policy_loss, value_loss, entropies, total = policy_gradient_terms(
+        s, policy_loss, value_loss, entropies, total = terms.policy_gradient_terms(
             self, outputs, values, state, minibatch, self.config.normalize_advantages)
         return total, terms.metrics(s, policy_loss, value_loss, entropies, terms.kl(self, s))
 

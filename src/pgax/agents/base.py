@@ -39,6 +39,7 @@ from pgax._checks import (
     check_discount,
     check_non_negative,
     check_step_size,
+    validating,
 )
 from pgax.agents import sgd
 from pgax.agents.model import ActorCriticModel
@@ -91,6 +92,11 @@ class AgentConfig:
     def __post_init__(self):
         if isinstance(self.network, dict):
             object.__setattr__(self, "network", NetworkConfig(**self.network))
+        if validating():
+            self.check()
+
+    def check(self) -> None:
+        """Every field's check (ConfigError naming the first bad one); subclasses extend it."""
         if not isinstance(self.network, NetworkConfig):
             raise ConfigError(f"network is {self.network!r}; it must be a NetworkConfig.")
         for name in ("num_envs", "rollout_length", "epochs", "minibatches"):

@@ -51,8 +51,8 @@ class CACLAConfig(AgentConfig):
     RECURRENT: ClassVar[bool] = False
     ACTIONS: ClassVar[tuple[str, ...]] = ("continuous",)
 
-    def __post_init__(self):
-        super().__post_init__()
+    def check(self):
+        super().check()
         check_advantage_fields(self)
         check_step_size("cacla_variance_rate", self.cacla_variance_rate)
 

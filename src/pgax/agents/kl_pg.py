@@ -22,7 +22,6 @@ import jax.numpy as jnp
 
 from pgax._checks import check_choice
 from pgax.agents import terms
-from pgax.agents.a2c import policy_gradient_terms
 from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields, check_entropy
 from pgax.agents.ppo_kl import adapt_kl_coefficient, check_kl_fields
 from pgax.agents.registry import register
@@ -54,8 +53,8 @@ class KLPGConfig(AgentConfig):
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
                                             "entropy_coef", "value_coef")
 
-    def __post_init__(self):
-        super().__post_init__()
+    def check(self):
+        super().check()
         check_advantage_fields(self)
         check_entropy(self)
         check_kl_fields(self)
@@ -92,7 +91,7 @@ class KLPGAgent(ActorCriticAgent):
         return outputs.reshape((-1, *outputs.shape[2:])) if self.recurrent else outputs
 
     def loss_terms(self, outputs, values, state, minibatch, params):
-        s, policy_loss, value_loss, entropies, total = policy_gradient_terms(
+        s, policy_loss, value_loss, entropies, total = terms.policy_gradient_terms(
             self, outputs, values, state, minibatch, self.config.normalize_advantages,
             self.reference_outputs(state, minibatch))
         divergence = terms.kl(self, s)

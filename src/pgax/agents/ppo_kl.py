@@ -53,8 +53,8 @@ class PPOKLConfig(AgentConfig):
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
                                             "entropy_coef", "value_coef")
 
-    def __post_init__(self):
-        super().__post_init__()
+    def check(self):
+        super().check()
         check_advantage_fields(self)
         check_entropy(self)
         check_step_size("value_clip_eps", self.value_clip_eps, allow_none=True)

@@ -16,7 +16,6 @@ import dataclasses
 from typing import ClassVar
 
 from pgax.agents import terms
-from pgax.agents.a2c import policy_gradient_terms
 from pgax.agents.base import ActorCriticAgent, AgentConfig, check_entropy, gae_advantages
 from pgax.agents.registry import register
 
@@ -41,8 +40,8 @@ class ReinforceConfig(AgentConfig):
                                             "value_coef")
     EPISODIC: ClassVar[bool] = True  # rollouts must hold whole episodes
 
-    def __post_init__(self):
-        super().__post_init__()
+    def check(self):
+        super().check()
         check_entropy(self)
 
 
@@ -55,7 +54,7 @@ class ReinforceAgent(ActorCriticAgent):
         return gae_advantages(self, state, batch, 1.0, complete_episodes=True)
 
     def loss_terms(self, outputs, values, state, minibatch, params):
-        s, policy_loss, value_loss, entropies, total = policy_gradient_terms(
+        s, policy_loss, value_loss, entropies, total = terms.policy_gradient_terms(
             self, outputs, values, state, minibatch, self.config.normalize_advantages)
         return total, terms.metrics(s, policy_loss, value_loss, entropies, terms.kl(self, s))
 

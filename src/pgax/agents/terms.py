@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from pgax.agents.model import flat
-from pgax.core.losses import entropy_loss, td_value_loss
+from pgax.core.losses import entropy_loss, policy_gradient_loss, td_value_loss
 from pgax.nets.networks import entropy, kl_divergence, log_prob
 
 
@@ -92,3 +92,14 @@ def metrics(s: Samples, policy_loss, value, sample_entropies, divergence) -> dic
         "approx_kl": jnp.mean(s.weights * ((s.ratio - 1.0) - s.log_ratio)),
         "kl": divergence,
     }
+
+
+def policy_gradient_terms(agent, outputs, values, state, minibatch, normalize_advantages,
+                          reference_outputs=None):
+    """(samples, L_π, L_v, entropies, L) of the score-function loss −mean(sg(A) ln π)."""
+    s = samples(agent, outputs, values, minibatch, normalize_advantages, reference_outputs)
+    policy_loss = policy_gradient_loss(s.log_probs, s.advantages, s.weights)
+    value = value_loss(s)
+    sample_entropies = entropies(agent, s)
+    total = actor_critic_loss(policy_loss, value, sample_entropies, s, state.hyper)
+    return s, policy_loss, value, sample_entropies, total

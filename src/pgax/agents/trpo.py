@@ -60,8 +60,8 @@ class TRPOConfig(AgentConfig):
                                             "value_coef")
     RECURRENT: ClassVar[bool] = False
 
-    def __post_init__(self):
-        super().__post_init__()
+    def check(self):
+        super().check()
         check_advantage_fields(self)
         check_step_size("max_kl", self.max_kl)
         check_count("cg_iterations", self.cg_iterations)
