@@ -18,7 +18,7 @@ import pgax.process
 pgax.process.configure()  # XLA flags, PGAX_XLA_CORES, compilation cache (pgax.process)
 
 from pgax import presets  # noqa: E402
-from pgax.agents import ActorCriticAgent, make_config  # noqa: E402
+from pgax.agents import make_agent, make_config  # noqa: E402
 from pgax.envs.host import action_spec_of, make_host  # noqa: E402
 from pgax.runners.host import HostRunner  # noqa: E402
 
@@ -30,7 +30,7 @@ def main():
     args = parser.parse_args()
     config = make_config("ppo", **presets.overrides_for(args.env, "ppo", None, {}))
     envs = make_host(args.env, config.num_envs, seed=0)
-    agent = ActorCriticAgent(config, action_spec_of(envs.action_space, envs.name),
+    agent = make_agent(config, action_spec_of(envs.action_space, envs.name),
                              envs.observation_shape)
     runner = HostRunner(agent, envs)
     state = runner.init(jax.random.PRNGKey(0), 100)

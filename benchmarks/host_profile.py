@@ -17,7 +17,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent / "anchors"))
 from pgax_mujoco_ppo import SB3_DEFAULTS
 
-from pgax.agents import ActorCriticAgent, make_config
+from pgax.agents import make_agent, make_config
 from pgax.envs.host import HostStep, action_spec_of, make_host
 from pgax.runners.host import HostRunner
 
@@ -48,7 +48,7 @@ def best_of(fn, repeats=3):
 def main():
     config = make_config("ppo", **SB3_DEFAULTS)
     envs = make_host("gymnasium:HalfCheetah-v5", 1)
-    agent = ActorCriticAgent(config, action_spec_of(envs.action_space), envs.observation_shape)
+    agent = make_agent(config, action_spec_of(envs.action_space), envs.observation_shape)
     runner = HostRunner(agent, envs)
     state = runner.init(jax.random.PRNGKey(0), 10)
     data, _ = runner.rollout(state)

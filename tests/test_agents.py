@@ -12,7 +12,7 @@ from gymnax.environments import environment, spaces
 
 import pgax
 from pgax import agents, envs
-from pgax.agents import ActorCriticAgent, Batch, Minibatch, complete_episode_mask
+from pgax.agents import Batch, Minibatch, complete_episode_mask, make_agent
 from pgax.api import make_runner, train
 from pgax.errors import ConfigError
 from pgax.nets.networks import ActionSpec
@@ -65,7 +65,7 @@ THREE_ACTIONS = ActionSpec("discrete", num_actions=3)
 
 
 def _agent(algo="ppo", spec=THREE_ACTIONS, shape=(4,), **overrides):
-    return ActorCriticAgent(agents.make_config(algo, **overrides), spec, shape)
+    return make_agent(agents.make_config(algo, **overrides), spec, shape)
 
 
 def _batch(key, agent, state, steps=6, envs_=2):
@@ -145,7 +145,7 @@ def test_gradient_on_a_tiny_batch_is_the_formula(algo):
     minibatch = Minibatch(*(x.reshape((-1, *x.shape[2:])) for x in (
         batch.observations, batch.actions, batch.log_probs, batch.values, advantages,
         targets_agent, weights_agent, batch.policy_outputs)))
-    got = jax.grad(lambda p: agent.loss(p, state.hyper, minibatch)[0])(state.params)
+    got = jax.grad(lambda p: agent.loss(p, state, minibatch)[0])(state.params)
     want = jax.grad(formula)(state.params)
     for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
         np.testing.assert_allclose(g, w, rtol=2e-4, atol=1e-6)
@@ -219,7 +219,8 @@ def test_a_sweep_lane_equals_the_run_with_that_value_alone():
 @pytest.mark.parametrize("runs,devices,lanes", [
     (1, 2, 1), (2, 2, 2), (3, 2, 4), (3, 8, 3), (5, 2, 6), (8, 2, 8), (17, 16, 18)])
 def test_runs_are_padded_only_to_fill_whole_rows_of_devices(runs, devices, lanes):
-    from pgax.api import _lanes, _pad_runs
+    from pgax.runners.devices import lanes as _lanes
+    from pgax.runners.devices import pad_runs as _pad_runs
 
     assert _lanes(runs, devices) == lanes
     padded = _pad_runs(jnp.arange(runs), lanes)
@@ -228,7 +229,7 @@ def test_runs_are_padded_only_to_fill_whole_rows_of_devices(runs, devices, lanes
 
 @pytest.mark.skipif(len(jax.devices()) < 2, reason="padding needs two or more CPU devices")
 def test_runs_that_do_not_divide_over_the_devices_are_padded_and_the_padding_dropped():
-    from pgax.api import _lanes
+    from pgax.runners.devices import lanes as _lanes
 
     assert _lanes(3) > 3
     kwargs = dict(num_envs=4, rollout_length=32, progress=False, evals=2, eval_episodes=2)
@@ -300,7 +301,7 @@ def test_gaussian_heads_for_box_actions_and_their_log_probability():
     spec = envs.action_spec(env, params)
     assert spec.kind == "continuous" and spec.action_dim == 1 and spec.high == (2.0,)
     for std in ("fixed", "state_independent", "state_dependent"):
-        agent = ActorCriticAgent(agents.make_config("ppo", std=std, initial_log_std=-0.5),
+        agent = make_agent(agents.make_config("ppo", std=std, initial_log_std=-0.5),
                                  spec, (3,))
         state = agent.init(jax.random.PRNGKey(0), 1)
         obs = jnp.ones((5, 3))
@@ -347,7 +348,7 @@ def test_run_save_writes_results_metrics_and_the_learning_curve(tmp_path):
 
 
 def test_epoch_orders_are_permutations_with_fresh_minibatches_each_epoch():
-    from pgax.agents.actor_critic import epoch_orders
+    from pgax.agents.sgd import epoch_orders
 
     orders = np.asarray(epoch_orders(jax.random.PRNGKey(0), 4, 2048))
     for row in orders:
@@ -412,8 +413,8 @@ def test_ppo_kl_update_moves_beta_by_the_kl_it_measures():
                                      batch.policy_outputs.reshape(-1, 3), outputs)))
     assert float(metrics["kl_after_update"]) == pytest.approx(d, rel=1e-4)
     assert d > 0
-    assert float(after.kl_coef) == pytest.approx(float(adaptive_kl_coefficient(0.5, d, 0.01)))
-    assert float(after.kl_coef) != 0.5  # this step size moves π far enough to change β
+    assert float(after.own.kl_coef) == pytest.approx(float(adaptive_kl_coefficient(0.5, d, 0.01)))
+    assert float(after.own.kl_coef) != 0.5  # this step size moves π far enough to change β
 
 
 def test_ppo_kl_learns_cartpole_far_above_a_random_policy():
@@ -462,9 +463,9 @@ def test_cacla_var_repeats_the_update_by_td_error_over_its_std():
                    cacla_variance_rate=0.5)
     state = agent.init(jax.random.PRNGKey(0), 10)
     deltas = jnp.array([[-1.0, 0.5], [2.0, 3.5]])
-    gate, after = agent.cacla_gate(state, deltas)
+    gate, after = agent.shape_advantages(state, deltas)
     variance = 0.5 * 1.0 + 0.5 * float(jnp.mean(deltas**2))
-    assert float(after.td_variance) == pytest.approx(variance)
+    assert float(after.own.td_variance) == pytest.approx(variance)
     expected = np.where(np.asarray(deltas) > 0, np.ceil(np.asarray(deltas) / variance**0.5), 0)
     np.testing.assert_allclose(gate, expected)
     with pytest.raises(ConfigError, match="Discrete"):
@@ -550,7 +551,7 @@ def test_kl_pg_improves_on_its_reference_while_staying_close_to_it():
 
 def test_a_cnn_agent_trains_in_compiled_iterations_to_the_one_program_result():
     """CNN torsos run a chunk as a Python loop of compiled iterations with unrolled updates
-    (api._IteratedChunk); the parameters must be those of the one-program lax.scan."""
+    (pgax.runners.compiled.IteratedChunk); the parameters must be those of the one-program lax.scan."""
     overrides = dict(torso="minatar_cnn", num_envs=4, rollout_length=8, epochs=2,
                      minibatches=2)
     iterations, seeds = 3, 2

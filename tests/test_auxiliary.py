@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pgax import agents
-from pgax.agents import ActorCriticAgent, Minibatch
+from pgax.agents import Minibatch, make_agent
 from pgax.api import train
 from pgax.errors import ConfigError
 from pgax.nets.networks import ActionSpec
@@ -27,12 +27,12 @@ def _minibatch(agent, state, n=12):
 
 
 def test_auxiliary_losses_are_the_stated_squared_errors_and_train_the_shared_torso():
-    agent = ActorCriticAgent(agents.make_config(
+    agent = make_agent(agents.make_config(
         "ppo", shared_torso=True, auxiliary=("reward", "next_observation"),
         auxiliary_coef=0.5, hidden_sizes=(8,)), SPEC, (4,))
     state = agent.init(jax.random.PRNGKey(0), 1)
     minibatch = _minibatch(agent, state)
-    total, metrics = agent.loss(state.params, state.hyper, minibatch)
+    total, metrics = agent.loss(state.params, state, minibatch)
     # By hand from the network's parameters: features φ = tanh(W x + b), input [φ, one-hot a].
     p = state.params["params"]
     phi = jnp.tanh(minibatch.observations @ p["actor_torso"]["Dense_0"]["kernel"]
@@ -45,13 +45,13 @@ def test_auxiliary_losses_are_the_stated_squared_errors_and_train_the_shared_tor
     next_loss = 0.5 * np.mean((next_obs - minibatch.next_observations) ** 2)
     np.testing.assert_allclose(metrics["auxiliary_reward_loss"], reward_loss, rtol=1e-5)
     np.testing.assert_allclose(metrics["auxiliary_next_observation_loss"], next_loss, rtol=1e-5)
-    plain = ActorCriticAgent(agents.make_config("ppo", shared_torso=True, hidden_sizes=(8,)),
+    plain = make_agent(agents.make_config("ppo", shared_torso=True, hidden_sizes=(8,)),
                              SPEC, (4,))
-    base, _ = plain.loss(state.params, state.hyper, minibatch)
+    base, _ = plain.loss(state.params, state, minibatch)
     np.testing.assert_allclose(total, base + 0.5 * (reward_loss + next_loss), rtol=1e-5)
     # The auxiliary losses' gradient reaches the shared torso.
-    grads = jax.grad(lambda q: agent.loss(q, state.hyper, minibatch)[0]
-                     - plain.loss(q, state.hyper, minibatch)[0])(state.params)
+    grads = jax.grad(lambda q: agent.loss(q, state, minibatch)[0]
+                     - plain.loss(q, state, minibatch)[0])(state.params)
     assert float(jnp.abs(grads["params"]["actor_torso"]["Dense_0"]["kernel"]).sum()) > 0
 
 

@@ -1,6 +1,7 @@
 """The `pgax` command: the README's main job and its error handling."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -36,7 +37,9 @@ def test_solve_short_corridor_reaches_the_closed_form_optimum(tmp_path):
         (["train"], "train"),
         (["train", "ppo", "--env", "NoSuchEnv-v0"], "NoSuchEnv-v0"),
         (["train", "dqn"], "dqn"),
-        (["train", "ppo", "--learning-rate", "-1"], "learning_rate"),
+        (["train", "ppo", "--learning-rate", "-1"], "--learning-rate is -1.0"),
+        (["train", "ppo", "--cacla-variance"], "--cacla-variance"),
+        (["train", "cacla"], "Box action spaces"),
         (["train", "ppo", "--steps", "10"], "steps"),
         (["train", "ppo", "--torso", "nature_cnn"], "image observations"),
         (["experiment", "figure-99"], "figure-99"),
@@ -73,8 +76,10 @@ def test_train_command_writes_results_metrics_and_the_curve(tmp_path):
                  "--rollout-length", "32", "--seeds", "2", "--evals", "2", "--no-progress",
                  "--out", str(tmp_path))
     assert done.returncode == 0, done.stderr
-    assert "mean ± std" in done.stdout
     results = json.loads((tmp_path / "results.json").read_text())
+    # The table prints the returns the run saved, seed by seed.
+    for seed, value in enumerate(results["eval_return_per_seed"]):
+        assert re.search(rf"│\s*{seed}\s*│\s*{value:.1f}\s*│", done.stdout), done.stdout
     assert results["algo"] == "ppo" and results["env"] == "CartPole-v1"
     assert results["seeds"] == 2 and results["steps"] >= 4096
     assert results["config"]["num_envs"] == 4 and results["config"]["rollout_length"] == 32
@@ -85,11 +90,11 @@ def test_train_command_writes_results_metrics_and_the_curve(tmp_path):
 def test_an_interrupted_train_says_where_its_checkpoint_is(tmp_path, monkeypatch, capsys):
     from pgax import cli
 
-    def interrupted(config):
+    def interrupted(algo, options):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(cli, "run_train", interrupted)
-    monkeypatch.setattr(cli, "choose_xla_cores", lambda config: None)
+    monkeypatch.setattr(cli, "choose_xla_cores", lambda algo, options: None)
     args = ["train", "ppo", "--out", str(tmp_path)]
     assert main(args) == 130
     assert "no checkpoint had been written yet" in capsys.readouterr().err

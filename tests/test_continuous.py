@@ -11,7 +11,7 @@ import pytest
 from gymnax.environments.classic_control.pendulum import Pendulum
 
 from pgax import agents, envs
-from pgax.agents import ActorCriticAgent
+from pgax.agents import make_agent
 from pgax.api import make_runner, train
 from pgax.core import distributions
 from pgax.nets.networks import ActionSpec, env_action, log_abs_det_squash, log_prob
@@ -123,7 +123,7 @@ def test_cacla_rejects_nothing_it_can_use_and_names_a_bad_optimizer():
     with pytest.raises(ConfigError, match="optimizer"):
         agents.make_config("cacla", optimizer="lion")
     spec = envs.action_spec(*envs.make("Pendulum-v1"))
-    agent = ActorCriticAgent(agents.make_config("cacla", optimizer="sgd"), spec, (3,))
+    agent = make_agent(agents.make_config("cacla", optimizer="sgd"), spec, (3,))
     assert agent.init(jax.random.PRNGKey(0), 1).opt_state == ()
 
 

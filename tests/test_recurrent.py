@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pgax import agents
-from pgax.agents import ActorCriticAgent, Minibatch
+from pgax.agents import Minibatch, make_agent
 from pgax.api import make_runner, train
 from pgax.nets.networks import ActionSpec
 
@@ -52,7 +52,7 @@ def _one_by_one(agent, params, minibatch):
 @pytest.mark.parametrize("core", ["gru", "lstm"])
 @pytest.mark.parametrize("shared", [False, True])
 def test_sequence_loss_equals_running_each_episode_on_its_own(core, shared):
-    agent = ActorCriticAgent(agents.make_config("ppo", core=core, core_size=8,
+    agent = make_agent(agents.make_config("ppo", core=core, core_size=8,
                                                 hidden_sizes=(16,), shared_torso=shared,
                                                 num_envs=3, minibatches=1),
                              SPEC, (4,))
@@ -62,9 +62,9 @@ def test_sequence_loss_equals_running_each_episode_on_its_own(core, shared):
     alone_outputs, alone_values = _one_by_one(agent, state.params, minibatch)
     np.testing.assert_allclose(outputs, alone_outputs, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(values, alone_values, rtol=1e-5, atol=1e-6)
-    loss, _ = agent.loss(state.params, state.hyper, minibatch)
-    alone_loss, _ = agent.loss_terms(alone_outputs, alone_values, state.hyper, minibatch, 0.0,
-                                     minibatch.policy_outputs.reshape(-1, 3))
+    loss, _ = agent.loss(state.params, state, minibatch)
+    alone_loss, _ = agent.loss_terms(alone_outputs, alone_values, state, minibatch,
+                                     state.params)
     np.testing.assert_allclose(loss, alone_loss, rtol=1e-5)
     # Without the resets the same observations give other outputs: the state matters.
     no_resets = minibatch._replace(starts=jnp.zeros_like(minibatch.starts).at[0].set(True))

@@ -25,15 +25,10 @@ from pgax import presets
 from pgax.agents import make_config
 from pgax.errors import ConfigError
 from pgax.training import callbacks as cb
+from pgax.training import setup
 from pgax.training.results import Run
 from pgax.training.schedule import schedule as make_schedule
-from pgax.training.setup import (
-    check_counts,
-    check_sweep,
-    host_env_name,
-    make_runner,
-    training_runner,
-)
+from pgax.training.setup import check_counts, check_sweep, host_env_name, training_runner
 from pgax.training.trainer import CHECKPOINT_NAME, Trainer, refuse_to_overwrite
 
 __all__ = ["CHECKPOINT_NAME", "Run", "load_agent", "make_runner", "train"]
@@ -113,6 +108,14 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                train_s=trainer.train_seconds(), final_state=runner.final_state(),
                solved_at_s=trainer.solved_at_s, greedy_eval=greedy_eval, runner=runner.kind,
                agent=runner.agent)
+
+
+def make_runner(algo: str, env, config=None, **overrides):
+    """(CompiledRunner, env name) of `algo` on a JAX environment (a pgax or gymnax id, or an
+    (env, params) pair), with `config` or the algorithm's defaults and `overrides`: the
+    pieces `pgax.train` compiles, for stepping a runner by hand."""
+    config = config if config is not None else make_config(algo, **overrides)
+    return setup.make_runner(env, config)
 
 
 def load_agent(directory):

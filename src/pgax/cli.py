@@ -418,9 +418,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"pgax {__version__}")
             return 0
         if argv[:1] == ["train"]:
-            if len(argv) < 2 or argv[1] in ("-h", "--help"):
+            if len(argv) >= 2 and argv[1] in ("-h", "--help"):
                 print(_train_help())
                 return 0
+            if len(argv) < 2:
+                print(_train_help(), file=sys.stderr)
+                raise ConfigError("pgax train needs an algorithm; choose one of "
+                                  f"{', '.join(algorithms())}.")
             algo = argv[1]
             if algo not in algorithms():
                 raise ConfigError(f"algorithm {algo!r} is not known; choose one of "
