@@ -127,3 +127,68 @@ def test_sliced_convolution_is_the_valid_convolution(size, stride, height, width
         nn.Conv(7, (size, size), (stride, stride), padding="VALID"), params, x)
     for a, b in zip(jax.tree.leaves(mine), jax.tree.leaves(theirs), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize(("discrete", "std"), [(True, "state_independent"), (False, "fixed"),
+                                               (False, "state_independent"),
+                                               (False, "state_dependent")])
+def test_describe_mlp_actor_lists_every_actor_parameter_in_order(discrete, std):
+    from pgax.nets.networks import ActorCriticNetwork, NetworkConfig, describe_mlp_actor
+    from pgax.spaces import ActionSpec
+
+    spec = (ActionSpec("discrete", num_actions=3) if discrete else
+            ActionSpec("continuous", action_dim=2, low=(-1.0, -1.0), high=(1.0, 1.0)))
+    config = NetworkConfig(hidden_sizes=(8, 6, 4), activation="relu", std=std,
+                           initial_log_std=-0.7)
+    params = ActorCriticNetwork(config, spec).init(jax.random.PRNGKey(0), jnp.zeros((1, 5)))
+    actor = describe_mlp_actor(config, spec, params)
+    assert [k.shape for k, _ in actor.layers] == [(5, 8), (8, 6), (6, 4)]
+    assert [b.shape for _, b in actor.layers] == [(8,), (6,), (4,)]
+    assert actor.activation == "relu"
+    assert actor.head[0].shape == (4, 3 if discrete else 2)
+    assert actor.std == (None if discrete else std)
+    if std == "fixed" and not discrete:
+        assert actor.log_std == np.float32(-0.7)
+    # Every parameter of the actor's torso and head is in the description, once.
+    described = [*(x for layer in actor.layers for x in layer), *actor.head]
+    if std == "state_dependent":
+        described += list(actor.log_std)
+    elif std == "state_independent" and not discrete:
+        described.append(actor.log_std)
+    inner = params["params"]
+    actor_leaves = jax.tree.leaves((inner["actor_torso"], inner["policy_head"]))
+    assert len(described) == len(actor_leaves)
+    assert sorted(np.asarray(x).tobytes() for x in described) == sorted(
+        np.asarray(x).tobytes() for x in actor_leaves)
+    # ... and it evaluates to the network's head output.
+    x = np.random.default_rng(0).normal(size=(4, 5)).astype(np.float32)
+    h = x
+    for kernel, bias in actor.layers:
+        h = np.maximum(h @ kernel + bias, 0.0)
+    location = h @ actor.head[0] + actor.head[1]
+    outputs, _ = ActorCriticNetwork(config, spec).apply(params, jnp.asarray(x))
+    np.testing.assert_allclose(outputs[:, :location.shape[1]], location, atol=1e-5)
+
+
+def test_describe_mlp_actor_refuses_image_and_recurrent_actors():
+    from pgax.nets.networks import NetworkConfig, describe_mlp_actor
+    from pgax.spaces import ActionSpec
+
+    spec = ActionSpec("discrete", num_actions=2)
+    with pytest.raises(ConfigError, match="torso"):
+        describe_mlp_actor(NetworkConfig(torso="minatar_cnn"), spec, {})
+    with pytest.raises(ConfigError, match="core"):
+        describe_mlp_actor(NetworkConfig(core="gru"), spec, {})
+
+
+def test_action_spec_lives_in_spaces_and_is_re_exported():
+    import dataclasses
+
+    from pgax.nets.networks import ActionSpec as FromNetworks
+    from pgax.spaces import ActionSpec
+
+    assert FromNetworks is ActionSpec
+    spec = ActionSpec.multi_discrete([3, 2])
+    saved = dataclasses.asdict(spec)
+    assert list(saved) == ["kind", "num_actions", "action_dim", "low", "high", "bounds", "nvec"]
+    assert ActionSpec(**saved) == spec and spec.parts == 2 and spec.discrete

@@ -28,7 +28,8 @@ import numpy as np
 
 from pgax.envs.spec import box_action_spec
 from pgax.errors import ConfigError
-from pgax.nets.networks import ActionSpec
+from pgax.nets.action_distributions import distribution_for
+from pgax.spaces import ActionSpec
 
 EXTRAS = {
     "mujoco": "pip install 'pgax[mujoco]'",
@@ -68,25 +69,21 @@ def action_spec_of(space, name: str = "the environment") -> ActionSpec:
 
 class ActionMap:
     """Agent actions [B, ...] → what the environments are stepped with (numpy, on the host):
-    discrete choices shifted by the space's start, Gaussian samples clipped to the box or
-    squashed into it (a = mid + half·tanh(u)), reshaped to the space's shape."""
+    the action distribution's `env_action_np` (Gaussian samples clipped to the box or squashed
+    into it, a = mid + half·tanh(u); softmax choices as they are), then the space's own form:
+    choices as int64 shifted by the space's start (Discrete(n, start)), vectors reshaped to
+    the Box's shape."""
 
     def __init__(self, spec: ActionSpec, space):
         self.spec = spec
+        self.distribution = distribution_for(spec)
         self.start = np.asarray(getattr(space, "start", 0))
         self.shape = tuple(getattr(space, "shape", ()) or ())
-        if not spec.discrete:
-            self.low = np.asarray(spec.low, np.float32)
-            self.high = np.asarray(spec.high, np.float32)
-            self.mid, self.half = 0.5 * (self.low + self.high), 0.5 * (self.high - self.low)
 
     def __call__(self, actions: np.ndarray) -> np.ndarray:
+        env_actions = self.distribution.env_action_np(actions)
         if self.spec.discrete:
-            return actions.astype(np.int64) + self.start
-        if self.spec.bounds == "tanh":
-            env_actions = self.mid + self.half * np.tanh(actions)
-        else:  # np.clip costs several µs more per call on arrays this small
-            env_actions = np.minimum(np.maximum(actions, self.low), self.high)
+            return env_actions.astype(np.int64) + self.start
         if env_actions.shape[1:] != self.shape:
             env_actions = env_actions.reshape((actions.shape[0], *self.shape))
         return env_actions

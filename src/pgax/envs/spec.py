@@ -10,7 +10,7 @@ import numpy as np
 from gymnax.environments import spaces
 
 from pgax.errors import ConfigError
-from pgax.nets.networks import ActionSpec
+from pgax.spaces import ActionSpec
 
 
 def gymnax_ids() -> list[str]:

@@ -10,8 +10,12 @@ Every module here maps a *batch* of observations [N, *obs_shape] to outputs [N, 
 - `ActorCriticNetwork`: a policy head and a value head on one shared torso (A3C/A2C's usual
   shape, Mnih et al. 2016) or on two separate torsos (PPO's usual shape for control).
 
-`log_prob`, `entropy` and `greedy_action` read a policy head's output for either action space,
-so agents differentiate ln π without knowing which they act in.
+The head's output is read by the action distribution of the action space
+(`pgax.nets.action_distributions.distribution_for(spec)`: softmax, independent softmaxes, or a
+diagonal Gaussian, clipped or tanh-squashed); `log_prob`, `entropy`, `kl_divergence`,
+`greedy_action` and `env_action` below delegate to it, so agents differentiate ln π without
+knowing which space they act in. `describe_mlp_actor` exports an MLP actor's parameters by
+layer, for evaluating it without flax.
 Initialisation follows Andrychowicz et al. (2021, arXiv 2006.05990): orthogonal weights, gain √2
 in the torso, 0.01 on the policy output (a near-uniform / near-zero-mean first policy) and 1 on
 the value output.
@@ -26,8 +30,11 @@ from typing import Literal
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from pgax.errors import ConfigError
+from pgax.nets.action_distributions import distribution_for
+from pgax.spaces import ActionSpec  # also imported from here by other modules
 
 _ACTIVATIONS = {"tanh": jnp.tanh, "relu": nn.relu}
 STD_MODES = ("fixed", "state_independent", "state_dependent")
@@ -39,35 +46,14 @@ def _orthogonal(gain: float):
     return nn.initializers.orthogonal(gain)
 
 
-@dataclasses.dataclass(frozen=True)
-class ActionSpec:
-    """What the policy must output: `num_actions` choices, an `action_dim`-vector in a box, or
-    one choice from each of `nvec` sets (MultiDiscrete: independent softmaxes, one per part)."""
+def _dense_name(index: int) -> str:
+    """flax's automatic name of a module's index-th nn.Dense. The Dense layers that
+    `describe_mlp_actor` reads are given it explicitly (the same name, so the same initial
+    parameters and checkpoint paths), so that this is the one place it is spelled."""
+    return f"Dense_{index}"
 
-    kind: Literal["discrete", "continuous", "multi_discrete"]
-    num_actions: int = 0  # head outputs of a softmax policy: n, or len(nvec)·max(nvec)
-    action_dim: int = 0
-    low: tuple[float, ...] = ()
-    high: tuple[float, ...] = ()
-    # How a Gaussian sample u reaches the box: "clip" steps the environment with clip(u) and
-    # scores u; "tanh" steps it with a = mid + half·tanh(u) and scores a by change of variables.
-    bounds: Literal["clip", "tanh"] = "clip"
-    nvec: tuple[int, ...] = ()  # MultiDiscrete: the number of choices of each part
 
-    @staticmethod
-    def multi_discrete(nvec) -> ActionSpec:
-        nvec = tuple(int(n) for n in nvec)
-        return ActionSpec("multi_discrete", num_actions=len(nvec) * max(nvec), nvec=nvec)
-
-    @property
-    def discrete(self) -> bool:
-        """A softmax policy over finitely many actions (Discrete or MultiDiscrete)."""
-        return self.kind in ("discrete", "multi_discrete")
-
-    @property
-    def parts(self) -> int:
-        """Independent categorical parts of an action: len(nvec), else 1."""
-        return len(self.nvec) if self.kind == "multi_discrete" else 1
+_LOG_STD = "log_std"  # GaussianHead's learned state-independent ln σ
 
 
 class MLPTorso(nn.Module):
@@ -82,8 +68,8 @@ class MLPTorso(nn.Module):
         x = observations.astype(jnp.float32)
         x = x.reshape((*x.shape[: x.ndim - self.observation_ndim], -1))
         act = _ACTIVATIONS[self.activation]
-        for size in self.hidden_sizes:
-            x = act(nn.Dense(size, kernel_init=_orthogonal(2**0.5))(x))
+        for index, size in enumerate(self.hidden_sizes):
+            x = act(nn.Dense(size, kernel_init=_orthogonal(2**0.5), name=_dense_name(index))(x))
         return x
 
 
@@ -152,7 +138,8 @@ class CategoricalHead(nn.Module):
 
     @nn.compact
     def __call__(self, features):
-        return nn.Dense(self.num_actions, kernel_init=_orthogonal(0.01))(features)
+        return nn.Dense(self.num_actions, kernel_init=_orthogonal(0.01),
+                        name=_dense_name(0))(features)
 
 
 class GaussianHead(nn.Module):
@@ -169,12 +156,14 @@ class GaussianHead(nn.Module):
 
     @nn.compact
     def __call__(self, features):
-        mean = nn.Dense(self.action_dim, kernel_init=_orthogonal(0.01))(features)
+        mean = nn.Dense(self.action_dim, kernel_init=_orthogonal(0.01),
+                        name=_dense_name(0))(features)
         if self.std == "state_dependent":
             log_std = nn.Dense(self.action_dim, kernel_init=_orthogonal(0.01),
-                               bias_init=nn.initializers.constant(self.initial_log_std))(features)
+                               bias_init=nn.initializers.constant(self.initial_log_std),
+                               name=_dense_name(1))(features)
         elif self.std == "state_independent":
-            log_std = self.param("log_std", nn.initializers.constant(self.initial_log_std),
+            log_std = self.param(_LOG_STD, nn.initializers.constant(self.initial_log_std),
                                  (self.action_dim,))
             log_std = jnp.broadcast_to(log_std, mean.shape)
         else:
@@ -210,6 +199,10 @@ class NetworkConfig:
         return self.core != "none"
 
     def __post_init__(self):
+        from pgax._checks import validating
+
+        if not validating():
+            return
         if self.torso not in ("mlp", "nature_cnn", "minatar_cnn"):
             raise ConfigError(
                 f"torso is {self.torso!r}; it must be 'mlp', 'nature_cnn' or 'minatar_cnn'.")
@@ -374,6 +367,7 @@ class ActorCriticNetwork(nn.Module):
     observation_size: int = 0  # elements of one observation (for a next-observation head)
 
     def setup(self):
+        # describe_mlp_actor reads the parameters of actor_torso and policy_head by these names.
         if self.action.discrete:
             self.policy_head = CategoricalHead(self.action.num_actions)
         else:
@@ -464,124 +458,108 @@ class ActorCriticNetwork(nn.Module):
         return self.value_head(hidden)
 
 
-def _half_range(spec: ActionSpec):
-    low, high = jnp.asarray(spec.low), jnp.asarray(spec.high)
-    return 0.5 * (low + high), 0.5 * (high - low)
+@dataclasses.dataclass(frozen=True, eq=False)
+class ActorDescription:
+    """A feed-forward MLP actor (`MLPTorso` and its policy head) as NumPy arrays, in the order
+    `ActorCriticNetwork` applies them, for code that evaluates it without flax (the host
+    runner's `NumpyPolicy`):
+
+        x ← flatten(observation) as float32;  x ← φ(x W_i + b_i) for (W_i, b_i) in `layers`;
+        location = x W + b with (W, b) = `head`   (the logits, or the Gaussian's μ);
+        ln σ: `log_std`, by `std`:  "fixed": a float32 scalar; "state_independent": a learned
+        [d] vector; "state_dependent": (W_σ, b_σ), ln σ = x W_σ + b_σ;  std None: a softmax
+        head (no σ).
+
+    The head output `ActorCriticNetwork` returns is `location`, or [location, ln σ].
+    """
+
+    layers: tuple[tuple[np.ndarray, np.ndarray], ...]
+    activation: str  # a key of NetworkConfig.activation: "tanh" or "relu"
+    head: tuple[np.ndarray, np.ndarray]
+    std: str | None
+    log_std: object = None
+
+
+def describe_mlp_actor(config: NetworkConfig, action: ActionSpec, params) -> ActorDescription:
+    """The actor of an `ActorCriticNetwork(config, action)` with an MLP torso and no recurrent
+    core, read from its parameters (`network.init`'s variables, or their "params" entry)."""
+    if config.torso != "mlp" or config.recurrent:
+        raise ConfigError(
+            f"describe_mlp_actor reads feed-forward MLP actors; this one has torso "
+            f"{config.torso!r} and core {config.core!r}.")
+    params = jax.device_get(params)
+    params = params.get("params", params)
+    torso, head = params["actor_torso"], params["policy_head"]
+    layers = tuple((torso[_dense_name(i)]["kernel"], torso[_dense_name(i)]["bias"])
+                   for i in range(len(config.hidden_sizes)))
+    mean = head[_dense_name(0)]
+    std, log_std = None, None
+    if not action.discrete:
+        std = config.std
+        if std == "state_dependent":
+            log_std = (head[_dense_name(1)]["kernel"], head[_dense_name(1)]["bias"])
+        elif std == "state_independent":
+            log_std = np.asarray(head[_LOG_STD])
+        else:
+            log_std = np.float32(config.initial_log_std)
+    return ActorDescription(layers, config.activation, (mean["kernel"], mean["bias"]), std,
+                            log_std)
+
+
+# ---- the action distribution of a head output ----------------------------------------------
+# Thin delegations to pgax.nets.action_distributions, kept for the code that calls them by
+# spec; the maths and its sources are in the distribution classes.
 
 
 def log_abs_det_squash(spec: ActionSpec, pre_tanh):
-    """Σ_i ln |da_i/du_i| for a = mid + half·tanh(u): ln half_i + ln(1 − tanh² u_i), with
-    ln(1 − tanh² u) = 2 (ln 2 − u − softplus(−2u)) so that it stays finite for large |u|."""
-    _, half = _half_range(spec)
-    log_dtanh = 2.0 * (jnp.log(2.0) - pre_tanh - jax.nn.softplus(-2.0 * pre_tanh))
-    return jnp.sum(jnp.log(half) + log_dtanh, axis=-1)
+    """Σ_i ln |da_i/du_i| for a = mid + half·tanh(u) over `spec`'s box
+    (`TanhGaussian.log_abs_det`), whatever `spec.bounds` says."""
+    if spec.bounds != "tanh":
+        spec = dataclasses.replace(spec, bounds="tanh")
+    return distribution_for(spec).log_abs_det(pre_tanh)
 
 
 def part_logits(spec: ActionSpec, outputs):
-    """A MultiDiscrete head output [..., k·m] as k softmax preferences [..., k, m] (m = max
-    nvec); the choices a part does not have get −1e9, so they carry no probability."""
-    parts, width = len(spec.nvec), max(spec.nvec)
-    valid = jnp.arange(width)[None, :] < jnp.asarray(spec.nvec)[:, None]
-    logits = outputs.reshape((*outputs.shape[:-1], parts, width))
-    return jnp.where(valid, logits, -1e9)
+    """A MultiDiscrete head output [..., k·m] as k softmax preferences [..., k, m]
+    (`MultiCategorical.part_logits`)."""
+    return distribution_for(spec).part_logits(outputs)
 
 
 def sample_categorical(spec: ActionSpec, outputs, gumbel_noise):
-    """A ~ softmax(h) by Gumbel-max, argmax_a(h(s, a) + g_a) (Gumbel 1954): an int per row,
-    or per part [..., k] for MultiDiscrete; `gumbel_noise` has the head output's shape."""
-    if spec.kind == "multi_discrete":
-        noise = gumbel_noise.reshape((*gumbel_noise.shape[:-1], spec.parts, -1))
-        return jnp.argmax(part_logits(spec, outputs) + noise, axis=-1)
-    return jnp.argmax(outputs + gumbel_noise, axis=-1)
+    """A ~ softmax(h) by Gumbel-max from noise of the head output's shape: an int per row, or
+    per part [..., k] for MultiDiscrete (`Categorical.sample`, `MultiCategorical.sample`)."""
+    return distribution_for(spec).sample(outputs, gumbel_noise)
 
 
 def log_prob(spec: ActionSpec, outputs, actions):
-    """ln π(a|s) from the policy head's output.
-
-    Softmax: ln π(a|s) = h(s, a) − ln Σ_b exp h(s, b) (S&B eq. 13.2). Gaussian:
-    ln N(u; μ, diag σ²) = −½ Σ_i [((u_i − μ_i)/σ_i)² + 2 ln σ_i + ln 2π] (S&B eq. 13.18), of
-    the unbounded sample u that agents store as their action. With `spec.bounds == "clip"`
-    that is the whole score and the runner clips u only when stepping the environment (the
-    usual PPO treatment, Schulman et al. 2017). With "tanh" the environment receives
-    a = mid + half·tanh(u), and ln π(a|s) = ln N(u; μ, σ²) − Σ_i ln |da_i/du_i| (change of
-    variables; Haarnoja et al. 2018, arXiv 1801.01290, appendix C). MultiDiscrete: the parts
-    are independent, so ln π(a|s) = Σ_k ln π_k(a_k|s).
-    """
-    if spec.kind == "multi_discrete":
-        log_pi = jax.nn.log_softmax(part_logits(spec, outputs), axis=-1)
-        chosen = jnp.take_along_axis(log_pi, actions[..., None].astype(jnp.int32), axis=-1)
-        return jnp.sum(chosen[..., 0], axis=-1)
-    if spec.discrete:
-        log_pi = jax.nn.log_softmax(outputs, axis=-1)
-        return jnp.take_along_axis(log_pi, actions[..., None].astype(jnp.int32), axis=-1)[..., 0]
-    mean, log_std = jnp.split(outputs, 2, axis=-1)
-    z = (actions - mean) * jnp.exp(-log_std)
-    gaussian = -0.5 * jnp.sum(z**2 + 2.0 * log_std + jnp.log(2.0 * jnp.pi), axis=-1)
-    if spec.bounds == "tanh":
-        return gaussian - log_abs_det_squash(spec, actions)
-    return gaussian
+    """ln π(a|s) of stored actions from the policy head's output (`ActionDistribution.log_prob`:
+    softmax, independent softmaxes, a diagonal Gaussian over the unbounded u, or that Gaussian
+    squashed by tanh with the change-of-variables correction)."""
+    return distribution_for(spec).log_prob(outputs, actions)
 
 
 def entropy(spec: ActionSpec, outputs):
-    """H[π(·|s)]: −Σ_a π(a|s) ln π(a|s), or Σ_i (ln σ_i + ½ ln 2πe) for a Gaussian.
-
-    With tanh bounds this is the entropy of the Gaussian over u, which has a closed form and
-    rises with σ as the squashed distribution's does; the squashed one has none (SAC
-    estimates it by samples instead). MultiDiscrete: the sum of the parts' entropies."""
-    if spec.kind == "multi_discrete":
-        log_pi = jax.nn.log_softmax(part_logits(spec, outputs), axis=-1)
-        return -jnp.sum(jnp.exp(log_pi) * log_pi, axis=(-2, -1))
-    if spec.discrete:
-        log_pi = jax.nn.log_softmax(outputs, axis=-1)
-        return -jnp.sum(jnp.exp(log_pi) * log_pi, axis=-1)
-    _, log_std = jnp.split(outputs, 2, axis=-1)
-    return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e), axis=-1)
+    """H[π(·|s)] (`ActionDistribution.entropy`; with tanh bounds, the Gaussian's over u)."""
+    return distribution_for(spec).entropy(outputs)
 
 
 def kl_divergence(spec: ActionSpec, p_outputs, q_outputs):
-    """KL(p‖q) between the policies two head outputs describe, in closed form.
-
-    An invertible map of the sample (tanh bounds) leaves the KL unchanged, so the Gaussian
-    formula is exact for squashed policies too.
-
-    Softmax: Σ_a p(a) (ln p(a) − ln q(a)). Diagonal Gaussians:
-    Σ_i [ ln(σ_q/σ_p) + (σ_p² + (μ_p − μ_q)²)/(2σ_q²) − ½ ]. MultiDiscrete: the sum over
-    the independent parts.
-    """
-    if spec.kind == "multi_discrete":
-        log_p = jax.nn.log_softmax(part_logits(spec, p_outputs), axis=-1)
-        log_q = jax.nn.log_softmax(part_logits(spec, q_outputs), axis=-1)
-        return jnp.sum(jnp.exp(log_p) * (log_p - log_q), axis=(-2, -1))
-    if spec.discrete:
-        log_p = jax.nn.log_softmax(p_outputs, axis=-1)
-        log_q = jax.nn.log_softmax(q_outputs, axis=-1)
-        return jnp.sum(jnp.exp(log_p) * (log_p - log_q), axis=-1)
-    mean_p, log_std_p = jnp.split(p_outputs, 2, axis=-1)
-    mean_q, log_std_q = jnp.split(q_outputs, 2, axis=-1)
-    var_p, var_q = jnp.exp(2 * log_std_p), jnp.exp(2 * log_std_q)
-    terms = log_std_q - log_std_p + (var_p + (mean_p - mean_q) ** 2) / (2 * var_q) - 0.5
-    return jnp.sum(terms, axis=-1)
+    """KL(p‖q) between the policies two head outputs describe, in closed form
+    (`ActionDistribution.kl`)."""
+    return distribution_for(spec).kl(p_outputs, q_outputs)
 
 
 def greedy_action(spec: ActionSpec, outputs):
     """argmax_a π(a|s) for a softmax policy (per part for MultiDiscrete); the mean μ(s)
-    (before any bounds) for a Gaussian."""
-    if spec.kind == "multi_discrete":
-        return jnp.argmax(part_logits(spec, outputs), axis=-1)
-    if spec.discrete:
-        return jnp.argmax(outputs, axis=-1)
-    return jnp.split(outputs, 2, axis=-1)[0]
+    (before any bounds) for a Gaussian (`ActionDistribution.greedy`)."""
+    return distribution_for(spec).greedy(outputs)
 
 
 def env_action(spec: ActionSpec, action):
     """What the environment is stepped with: a discrete action as it is, a Gaussian sample u
-    clipped to the box ("clip") or mapped into it by mid + half·tanh(u) ("tanh")."""
-    if spec.discrete:
-        return action
-    if spec.bounds == "tanh":
-        mid, half = _half_range(spec)
-        return mid + half * jnp.tanh(action)
-    return jnp.clip(action, jnp.asarray(spec.low), jnp.asarray(spec.high))
+    clipped to the box ("clip") or mapped into it by mid + half·tanh(u) ("tanh")
+    (`ActionDistribution.env_action`)."""
+    return distribution_for(spec).env_action(action)
 
 
 def count_parameters(params) -> int:

@@ -31,10 +31,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pgax.agents.actor_critic import ActorCriticAgent, AgentState, Batch
+from pgax.agents.base import ActorCriticAgent, AgentState, Batch
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
 from pgax.envs.host import ActionMap, HostVectorEnv, steps_limit
-from pgax.nets.networks import greedy_action, log_prob
+from pgax.nets.action_distributions import distribution_for
+from pgax.nets.networks import describe_mlp_actor, greedy_action, log_prob
 
 
 class RolloutData(NamedTuple):
@@ -61,28 +62,25 @@ _NUMPY_ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
 
 
 class NumpyPolicy:
-    """π(·|s) of a feed-forward MLP actor, evaluated with NumPy for acting on the host."""
+    """π(·|s) of a feed-forward MLP actor, evaluated with NumPy for acting on the host.
+
+    The network comes from `describe_mlp_actor` (its layers in order, the activation, the head
+    and how it gives σ); the sampling and greedy action from the action distribution's NumPy
+    twins (`ActionDistribution.sample_np`, `greedy_np`), which take the head as (location,
+    scale): the logits and no scale for softmaxes, (μ, σ) for Gaussians.
+    """
 
     def __init__(self, agent: ActorCriticAgent, agent_state: AgentState):
         config, self.spec = agent.config, agent.action_spec
-        params = jax.device_get(agent_state.params)["params"]
-        torso = params["actor_torso"]
-        self.layers = [(torso[f"Dense_{i}"]["kernel"], torso[f"Dense_{i}"]["bias"])
-                       for i in range(len(config.hidden_sizes))]
-        self.activation = _NUMPY_ACTIVATIONS[config.activation]
-        head = params["policy_head"]
-        self.head = (head["Dense_0"]["kernel"], head["Dense_0"]["bias"])
-        self.std_mode, self.log_std = config.std, None
-        if not self.spec.discrete:
-            if config.std == "state_dependent":
-                self.log_std = (head["Dense_1"]["kernel"], head["Dense_1"]["bias"])
-            elif config.std == "state_independent":
-                self.log_std = np.asarray(head["log_std"])
-            else:
-                self.log_std = np.float32(config.initial_log_std)
+        self.distribution = distribution_for(self.spec)
+        actor = describe_mlp_actor(config.network, self.spec, agent_state.params)
+        self.layers = actor.layers
+        self.activation = _NUMPY_ACTIVATIONS[actor.activation]
+        self.head = actor.head
+        self.std_mode, self.log_std = actor.std, actor.log_std
         # σ of a fixed or state-independent Gaussian is the same for every state.
         self.std = (np.exp(self.log_std).astype(np.float32)
-                    if not self.spec.discrete and config.std != "state_dependent" else None)
+                    if actor.std in ("fixed", "state_independent") else None)
         self.stats = None
         if config.normalize_observations:
             stats = jax.device_get(agent_state.observation_stats)
@@ -91,9 +89,9 @@ class NumpyPolicy:
 
     @staticmethod
     def supports(agent: ActorCriticAgent) -> bool:
-        config = agent.config
-        return (config.torso == "mlp" and not config.recurrent
-                and config.activation in _NUMPY_ACTIVATIONS)
+        network = agent.config.network
+        return (network.torso == "mlp" and not network.recurrent
+                and network.activation in _NUMPY_ACTIVATIONS)
 
     def _features(self, raw_observations: np.ndarray) -> np.ndarray:
         x = np.asarray(raw_observations.reshape((raw_observations.shape[0], -1)), np.float32)
@@ -107,7 +105,7 @@ class NumpyPolicy:
         """The policy head's output (as ActorCriticNetwork computes it) for [B, *obs]."""
         x = self._features(raw_observations)
         out = x @ self.head[0] + self.head[1]
-        if self.spec.discrete:
+        if self.std_mode is None:
             return out
         return np.concatenate([out, self._log_std(x, out.shape)], axis=-1)
 
@@ -116,33 +114,21 @@ class NumpyPolicy:
             return features @ self.log_std[0] + self.log_std[1]
         return np.broadcast_to(self.log_std, shape)
 
+    def _location_scale(self, raw_observations):
+        """(location, scale) of the head at [B, *obs], as `sample_np` takes them."""
+        x = self._features(raw_observations)
+        location = x @ self.head[0] + self.head[1]
+        if self.std is not None or self.std_mode is None:
+            return location, self.std
+        return location, np.exp(self._log_std(x, location.shape))
+
     def sample(self, raw_observations, noise) -> np.ndarray:
         """A ~ π(·|S) from pre-drawn noise: Gumbel-max for softmax, μ + σ·ε for Gaussian."""
-        x = self._features(raw_observations)
-        out = x @ self.head[0] + self.head[1]
-        if self.spec.kind == "multi_discrete":
-            return _part_argmax(self.spec, out + noise)
-        if self.spec.discrete:
-            return np.argmax(out + noise, axis=-1)
-        if self.std is not None:
-            return out + self.std * noise
-        return out + np.exp(self._log_std(x, out.shape)) * noise
+        return self.distribution.sample_np(*self._location_scale(raw_observations), noise)
 
     def greedy(self, raw_observations) -> np.ndarray:
         x = self._features(raw_observations)
-        out = x @ self.head[0] + self.head[1]
-        if self.spec.kind == "multi_discrete":
-            return _part_argmax(self.spec, out)
-        if self.spec.discrete:
-            return np.argmax(out, axis=-1)
-        return out
-
-
-def _part_argmax(spec, values):
-    parts, width = spec.parts, max(spec.nvec)
-    valid = np.arange(width)[None, :] < np.asarray(spec.nvec)[:, None]
-    values = np.where(valid, values.reshape((values.shape[0], parts, width)), -np.inf)
-    return np.argmax(values, axis=-1)
+        return self.distribution.greedy_np(x @ self.head[0] + self.head[1])
 
 
 @dataclasses.dataclass
@@ -197,18 +183,11 @@ class HostRunner:
         return carry, actions, log_probs, values, outputs
 
     def _noise(self, rng: np.random.Generator, shape):
-        spec = self.agent.action_spec
-        if spec.discrete:
-            return rng.gumbel(size=(*shape, spec.num_actions)).astype(np.float32)
-        return rng.standard_normal((*shape, spec.action_dim), np.float32)
+        return distribution_for(self.agent.action_spec).noise_np(rng, shape)
 
     def _action_buffer(self, steps: int, envs: int):
-        spec = self.agent.action_spec
-        if spec.kind == "multi_discrete":
-            return np.empty((steps, envs, spec.parts), np.int32)
-        if spec.discrete:
-            return np.empty((steps, envs), np.int32)
-        return np.empty((steps, envs, spec.action_dim), np.float32)
+        distribution = distribution_for(self.agent.action_spec)
+        return np.empty((steps, envs, *distribution.action_shape), distribution.action_dtype)
 
     def rollout(self, state: HostState):
         """`rollout_length` steps of every environment; returns (RolloutData, finished
@@ -308,7 +287,7 @@ class HostRunner:
         # Nothing loops around this update, so a CNN's gradient steps can be straight-line
         # code, which XLA's CPU backend runs ~15× faster than inside a loop (see update).
         agent_state, metrics = self.agent.update(agent_state, batch, key,
-                                                 unroll=self.config.torso != "mlp")
+                                                 unroll=self.config.network.torso != "mlp")
         if self.config.normalize_observations:
             agent_state = agent_state._replace(observation_stats=update_running_mean_std(
                 agent_state.observation_stats, data.observations))
