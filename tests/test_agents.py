@@ -157,7 +157,7 @@ def test_ppo_with_one_epoch_one_minibatch_and_no_clipping_is_exactly_a2c():
                   normalize_advantages=True, max_grad_norm=0.5)
     a2c = _agent("a2c", **common)
     ppo = _agent("ppo", clip_eps=None, **common)
-    assert a2c.config.surrogate == "log_prob" and ppo.config.surrogate == "ratio"
+    assert type(a2c) is agents.A2CAgent and type(ppo) is agents.PPOAgent
     state = a2c.init(jax.random.PRNGKey(0), 10)
     batch = _batch(jax.random.PRNGKey(2), a2c, state)
     after_a2c, _ = a2c.update(state, batch, jax.random.PRNGKey(3))
@@ -344,7 +344,9 @@ def test_run_save_writes_results_metrics_and_the_learning_curve(tmp_path):
     assert lines[0].startswith("steps,run,") and len(lines) == 1 + 2 * 2
     assert (tmp_path / "learning_curve.png").stat().st_size > 5000
     assert dataclasses.asdict(run.config)["num_envs"] == 4
-    assert pgax.__version__
+    from importlib.metadata import version
+
+    assert pgax.__version__ == version("pgax") != "0.0.0+unknown"
 
 
 def test_epoch_orders_are_permutations_with_fresh_minibatches_each_epoch():
@@ -544,14 +546,18 @@ def test_kl_pg_improves_on_its_reference_while_staying_close_to_it():
     assert careful.eval_return_mean > 1.5 * reference.eval_return_mean
     assert careful_kl < 0.03  # measured: 0.0135 and 0.0166 for the two seeds
     assert float(np.nanmax(free.metrics["kl"])) > 2 * careful_kl
-    with pytest.raises(ConfigError, match="kl_reference"):
+    with pytest.raises(ConfigError, match="ppo has no reference policy"):
         train("ppo", "CartPole-v1", 4096, num_envs=4, progress=False,
+              reference_params=reference.params(0))
+    with pytest.raises(ConfigError, match="kl_reference"):
+        train("kl_pg", "CartPole-v1", 4096, num_envs=4, progress=False, kl_reference="old",
               reference_params=reference.params(0))
 
 
 def test_a_cnn_agent_trains_in_compiled_iterations_to_the_one_program_result():
     """CNN torsos run a chunk as a Python loop of compiled iterations with unrolled updates
-    (pgax.runners.compiled.IteratedChunk); the parameters must be those of the one-program lax.scan."""
+    (pgax.runners.compiled.IteratedChunk); the parameters must be those of the one-program
+    lax.scan."""
     overrides = dict(torso="minatar_cnn", num_envs=4, rollout_length=8, epochs=2,
                      minibatches=2)
     iterations, seeds = 3, 2

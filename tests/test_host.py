@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pgax import train
-from pgax.agents import ActorCriticAgent, make_config
+from pgax.agents import make_agent, make_config
 from pgax.api import make_runner
 from pgax.envs.host import ActionMap, action_spec_of, make_host
 from pgax.errors import ConfigError
@@ -93,7 +93,7 @@ def test_truncation_through_a_gymnasium_time_limit_bootstraps():
     run = train("a2c", constant_reward_with_time_limit, 4 * 16 * 3000, seeds=1, evals=1,
                 eval_episodes=1, progress=False, gamma=gamma, num_envs=4, rollout_length=16,
                 learning_rate=3e-3, hidden_sizes=(16,))
-    agent = ActorCriticAgent(run.config, ActionSpec("discrete", num_actions=2), (1,))
+    agent = make_agent(run.config, ActionSpec("discrete", num_actions=2), (1,))
     network = agent.network
     value = float(network.apply(run.params(0), jnp.ones((1, 1)), method=network.value)[0])
     assert value == pytest.approx(1.0 / (1.0 - gamma), rel=0.1)
@@ -170,7 +170,7 @@ def test_numpy_policy_gives_the_network_outputs(std, discrete):
             ActionSpec("continuous", action_dim=2, low=(-1.0, -1.0), high=(1.0, 1.0)))
     config = make_config("ppo", std=std, normalize_observations=True, activation="relu",
                          hidden_sizes=(32, 16))
-    agent = ActorCriticAgent(config, spec, (3,))
+    agent = make_agent(config, spec, (3,))
     state = agent.init(jax.random.PRNGKey(1), 10)
     params = jax.tree.map(lambda x: x + 0.1 * jax.random.normal(jax.random.PRNGKey(2), x.shape),
                           state.params)  # move every head away from its near-zero start
@@ -297,7 +297,7 @@ def test_envpool_next_step_resets_become_invalid_steps():
 
 
 def test_invalid_steps_get_no_weight():
-    agent = ActorCriticAgent(make_config("a2c"), ActionSpec("discrete", num_actions=2), (1,))
+    agent = make_agent(make_config("a2c"), ActionSpec("discrete", num_actions=2), (1,))
     state = agent.init(jax.random.PRNGKey(0), 1)
     from pgax.agents import Batch
 
@@ -346,9 +346,12 @@ def test_atari_host_run_with_the_nature_cnn():
     pytest.importorskip("ale_py")
     run = train("ppo", "ALE/Pong-v5", 2 * 32, seeds=1, evals=1, eval_episodes=1,
                 progress=False, num_envs=2, rollout_length=32, minibatches=2, epochs=1)
-    assert run.config.torso == "nature_cnn" and run.config.clip_eps == 0.1
-    # A whole game of Pong (21 points to one side), not a clipped per-life sum.
-    assert -21 <= run.eval_return_mean <= 21 and np.isfinite(run.metrics["value_loss"]).all()
+    assert run.config.network.torso == "nature_cnn" and run.config.clip_eps == 0.1
+    # A whole game of Pong (to 21 points), not a clipped or per-point sum: an untrained policy
+    # loses nearly every point, so the game's score is a whole number far below zero.
+    score = float(run.eval_returns[-1, 0, 0])
+    assert score.is_integer() and -21 <= score <= -15, score
+    assert np.isfinite(run.metrics["value_loss"]).all()
 
 
 def test_unrolled_update_equals_the_looped_one():

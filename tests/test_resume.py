@@ -11,11 +11,27 @@ import pytest
 
 from pgax import train
 from pgax.errors import CheckpointError, ConfigError
-from pgax.io.checkpoint import TRAINING_FORMAT, _open
+from pgax.io.checkpoint import TRAINING_FORMAT, load_training_state, read_metadata
 
 
 class Interrupted(Exception):
     pass
+
+
+def progress_of(path) -> dict:
+    return read_metadata(path, TRAINING_FORMAT)["progress"]
+
+
+def checkpointed_state(directory, runs: int = 3):
+    """The compiled runner state (`runs` runs) stored in a training checkpoint."""
+    from pgax.api import make_runner
+
+    runner, _ = make_runner("ppo", "CartPole-v1", num_envs=4, rollout_length=32)
+    one = runner.init(jax.random.PRNGKey(0), 1)
+    template = jax.tree.map(lambda x: np.zeros((runs, *np.shape(x)), np.asarray(x).dtype), one)
+    states, _, _ = load_training_state(directory / "checkpoint.safetensors",
+                                       {"state": template}, {})
+    return states["state"]
 
 
 def _stop_after(evaluations: int):
@@ -42,8 +58,8 @@ def test_a_resumed_compiled_run_ends_exactly_as_an_uninterrupted_one(tmp_path):
     with pytest.raises(Interrupted):
         train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path, on_eval=_stop_after(2),
               **COMPILED)
-    _, metadata = _open(tmp_path / "checkpoint.safetensors", TRAINING_FORMAT)
-    progress = json.loads(metadata["config"])["progress"]
+    halfway = checkpointed_state(tmp_path).agent.params
+    progress = progress_of(tmp_path / "checkpoint.safetensors")
     assert (progress["chunks"], progress["steps"], progress["finished"]) == (2, 2048, False)
     resumed = train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path, resume=True, **COMPILED)
     assert _leaves_equal(whole.final_state, resumed.final_state)
@@ -52,10 +68,9 @@ def test_a_resumed_compiled_run_ends_exactly_as_an_uninterrupted_one(tmp_path):
         np.testing.assert_array_equal(values, resumed.metrics[name], err_msg=name)
     np.testing.assert_array_equal(whole.eval_returns, resumed.eval_returns)
     np.testing.assert_array_equal(whole.eval_steps, resumed.eval_steps)
-    # The run trained, so an interrupted-and-resumed one that skipped the second half would
-    # not match: the state after two chunks is not the final state.
-    half = train("ppo", "CartPole-v1", 2048, **dict(COMPILED, evals=2))
-    assert not _leaves_equal(half.final_state.agent.params, whole.final_state.agent.params)
+    # The resumed run trained the second half: the checkpoint it started from (the state
+    # after two of four chunks, same schedule) is not the final state.
+    assert not _leaves_equal(halfway, whole.final_state.agent.params)
 
 
 def test_a_run_that_reached_its_target_stays_stopped_and_an_unfinished_one_is_not_overwritten(
@@ -67,8 +82,7 @@ def test_a_run_that_reached_its_target_stays_stopped_and_an_unfinished_one_is_no
                   stop_at_return=0.0, **COMPILED)
     np.testing.assert_array_equal(again.eval_steps, solved.eval_steps)
     assert again.solved_at_s == solved.solved_at_s
-    _, metadata = _open(tmp_path / "solved" / "checkpoint.safetensors", TRAINING_FORMAT)
-    before = json.loads(metadata["config"])["progress"]["train_s"]
+    before = progress_of(tmp_path / "solved" / "checkpoint.safetensors")["train_s"]
     assert before > 0 and again.train_s >= before  # the time trained before it counts
     with pytest.raises(Interrupted):
         train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path / "cut", on_eval=_stop_after(1),
@@ -108,30 +122,26 @@ HOST = dict(seeds=2, evals=4, eval_episodes=3, progress=False, num_envs=4, rollo
 
 def test_a_resumed_host_run_keeps_its_agent_and_steps_and_starts_new_episodes(tmp_path):
     env = "gymnasium:CartPole-v1"
-    with pytest.raises(Interrupted):  # run 0's four evaluations, then run 1's second
-        train("ppo", env, 2048, checkpoint=tmp_path, on_eval=_stop_after(6), **HOST)
-    tensors, metadata = _open(tmp_path / "checkpoint.safetensors", TRAINING_FORMAT)
-    progress = json.loads(metadata["config"])["progress"]
-    assert (progress["run"], progress["iterations"]) == (1, 8)
+    with pytest.raises(Interrupted):  # both runs' first two of four evaluations
+        train("ppo", env, 2048, checkpoint=tmp_path, on_eval=_stop_after(2), **HOST)
+    progress = progress_of(tmp_path / "checkpoint.safetensors")
+    assert (progress["chunks"], progress["finished"]) == (2, False)
+    saved = load_training_state(tmp_path / "checkpoint.safetensors", {}, {})
     resumed = train("ppo", env, 2048, checkpoint=tmp_path, resume=True, **HOST)
     whole = train("ppo", env, 2048, **HOST)
     assert resumed.eval_returns.shape == whole.eval_returns.shape == (4, 2, 3)
     assert resumed.metrics["policy_loss"].shape == (16, 2)
-    # Run 0 had finished: the same final agent and history.
-    first = jax.tree.map(lambda x: np.asarray(x)[0], resumed.final_state.agent)
-    assert _leaves_equal(first, jax.tree.map(lambda x: np.asarray(x)[0], whole.final_state.agent))
-    np.testing.assert_array_equal(resumed.metrics["policy_loss"][:, 0],
-                                  whole.metrics["policy_loss"][:, 0])
-    # Run 1 went on from the checkpoint's agent: the same first half, its optimiser (and so
-    # its annealed step size) counting on, and new episodes in the second half.
-    np.testing.assert_array_equal(resumed.metrics["policy_loss"][:8, 1],
-                                  whole.metrics["policy_loss"][:8, 1])
-    saved_count = int(tensors["current/opt_state/count"])
-    assert saved_count == 8 * 4 * 4  # 8 iterations × 4 epochs × 4 minibatches
-    second = jax.tree.map(lambda x: np.asarray(x)[1], resumed.final_state.agent)
-    assert int(second.opt_state.count) == 2 * saved_count
-    assert not np.array_equal(resumed.metrics["policy_loss"][8:, 1],
-                              whole.metrics["policy_loss"][8:, 1])
+    # Both runs went on from the checkpoint's agents: the same first half, their optimisers
+    # (and so their annealed step sizes) counting on, and new episodes in the second half.
+    np.testing.assert_array_equal(resumed.metrics["policy_loss"][:8],
+                                  whole.metrics["policy_loss"][:8])
+    np.testing.assert_array_equal(resumed.eval_returns[:2], whole.eval_returns[:2])
+    assert saved[2]["progress"]["runner"]["rng"][1] != saved[2]["progress"]["runner"]["rng"][0]
+    for run in range(2):
+        agent = jax.tree.map(lambda x, r=run: np.asarray(x)[r], resumed.final_state.agent)
+        assert int(agent.opt_state.count) == 2 * 8 * 4 * 4  # 16 iterations × 4 × 4 steps
+        assert not np.array_equal(resumed.metrics["policy_loss"][8:, run],
+                                  whole.metrics["policy_loss"][8:, run])
 
 
 def test_the_cli_checkpoints_into_out_and_resumes(tmp_path):
@@ -151,7 +161,7 @@ def test_the_cli_checkpoints_into_out_and_resumes(tmp_path):
     foreign = subprocess.run([*args, "--resume", "--learning-rate", "0.01"],
                              capture_output=True, text=True, timeout=300)
     assert foreign.returncode == 2
-    assert "learning_rate" in foreign.stderr and "Traceback" not in foreign.stderr
+    assert "its --learning-rate is 0.001" in foreign.stderr and "Traceback" not in foreign.stderr
 
 
 def test_identity_ignores_config_fields_newer_than_the_checkpoint(tmp_path):

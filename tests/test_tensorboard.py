@@ -23,11 +23,15 @@ def test_a_compiled_run_logs_its_metrics_and_evaluations(tmp_path):
     assert {"eval/return_std", "eval/return_run_0", "train/entropy"} <= set(scalars)
 
 
-def test_a_host_run_logs_one_directory_per_seed(tmp_path):
+def test_a_host_run_logs_as_a_compiled_one_does(tmp_path):
     run = train("ppo", "gymnasium:CartPole-v1", 512, seeds=2, evals=2, eval_episodes=2,
                 progress=False, num_envs=4, rollout_length=32, tensorboard=tmp_path)
+    scalars = read_scalars(tmp_path)
     for seed in (0, 1):
-        scalars = read_scalars(tmp_path / f"run_{seed}")
-        assert [v for _, v in scalars["train/value_loss"]] == pytest.approx(
+        assert [v for _, v in scalars[f"train_runs/value_loss/run_{seed}"]] == pytest.approx(
             list(run.metrics["value_loss"][:, seed]), rel=1e-6)
-        assert [s for s, _ in scalars["eval/return_mean"]] == [256, 512]
+    assert [v for _, v in scalars["train/value_loss"]] == pytest.approx(
+        list(run.metrics["value_loss"].mean(axis=1)), rel=1e-6)
+    assert [s for s, _ in scalars["eval/return_mean"]] == [256, 512]
+    np.testing.assert_allclose([v for _, v in scalars["eval/return_run_1"]],
+                               run.eval_returns[:, 1].mean(axis=1), rtol=1e-6)

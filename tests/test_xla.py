@@ -105,10 +105,8 @@ print(json.dumps([first, again, quiet, len(jax.devices()), len(caught),
 def test_the_cli_starts_xla_on_one_core_unless_seeds_run_side_by_side(env, seeds, chosen):
     found = run_python(f"""
 import json, os
-import pgax
-pgax.process.configure(compilation_cache=False)
-from pgax.cli import Train, choose_xla_cores
-chosen = choose_xla_cores(Train(algo="ppo", env={env!r}, seeds={seeds}))
+from pgax.cli import choose_xla_cores, parse_train
+chosen = choose_xla_cores(*parse_train(["ppo", "--env", {env!r}, "--seeds", "{seeds}"]))
 import jax
 print(json.dumps([chosen, len(jax.devices()), len(os.sched_getaffinity(0))]))
 """)
@@ -120,10 +118,8 @@ print(json.dumps([chosen, len(jax.devices()), len(os.sched_getaffinity(0))]))
 def test_the_users_xla_cores_wins_over_the_clis_choice():
     found = run_python("""
 import json, os
-import pgax
-pgax.process.configure(compilation_cache=False)
-from pgax.cli import Train, choose_xla_cores
-chosen = choose_xla_cores(Train(algo="ppo", env="HalfCheetah-v5", seeds=1))
+from pgax.cli import choose_xla_cores, parse_train
+chosen = choose_xla_cores(*parse_train(["ppo", "--env", "HalfCheetah-v5", "--seeds", "1"]))
 import jax
 print(json.dumps([chosen, len(jax.devices())]))
 """, PGAX_XLA_CORES=str(len(os.sched_getaffinity(0))))

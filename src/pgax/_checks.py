@@ -1,5 +1,5 @@
 """The validators every config shares: one sentence naming the field, its value and what is
-allowed, raised as ConfigError (DESIGN.md, "Errors")."""
+allowed, raised as ConfigError."""
 
 from __future__ import annotations
 

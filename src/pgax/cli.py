@@ -132,6 +132,7 @@ def run_train(algo: str, options) -> dict:
     from rich.table import Table
 
     from pgax.api import train
+    from pgax.training import MetricsCSV
 
     out = train_out(algo, options)
     extra = {}
@@ -143,7 +144,8 @@ def run_train(algo: str, options) -> dict:
                 config=options.config, vectorization=options.vectorization, checkpoint=out,
                 resume=options.resume,
                 tensorboard=out / "tensorboard" if options.tensorboard else None,
-                progress=options.progress, **extra)
+                callbacks=[MetricsCSV(out / "metrics.csv")], progress=options.progress,
+                **extra)
     run.save(out)
     summary = run.summary()
     table = Table(title=f"{algo} on {run.env}: {summary['steps']:,} steps × {run.runs} runs")
@@ -405,12 +407,30 @@ def _fields_of_command(command) -> list[str]:
     return names + list(NETWORK_FIELDS)
 
 
+def parse_train(argv: list[str]):
+    """(algo, options) of `pgax train ALGO ...`'s arguments `argv` (ALGO first): the run's
+    options and ALGO's config, every field checked; ConfigError names the first bad one."""
+    from pgax.agents import algorithms
+
+    algo, rest = argv[0], argv[1:]
+    if algo not in algorithms():
+        raise ConfigError(f"algorithm {algo!r} is not known; choose one of "
+                          f"{', '.join(algorithms())}.")
+    command = train_command(algo)
+    default = command(config=_preset_defaults(algo, rest))
+    with validation_deferred():  # checked below, so that an error names its flag
+        options = tyro.cli(command, args=rest, prog=f"pgax train {algo}", default=default,
+                           description=f"{algorithms()[algo].summary}. "
+                           + (TrainOptions.__doc__ or ""))
+    return algo, validated(options)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `pgax` command; returns the process exit status."""
     from pgax.agents import algorithms
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    command, algo, options, fields = None, None, None, ()
+    algo, options, fields = None, None, ()
     try:
         if argv[:1] in (["--version"], ["-V"]):
             from pgax import __version__
@@ -425,20 +445,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(_train_help(), file=sys.stderr)
                 raise ConfigError("pgax train needs an algorithm; choose one of "
                                   f"{', '.join(algorithms())}.")
-            algo = argv[1]
-            if algo not in algorithms():
-                raise ConfigError(f"algorithm {algo!r} is not known; choose one of "
-                                  f"{', '.join(algorithms())}.")
-            rest = argv[2:]
-            command = train_command(algo)
-            fields = _fields_of_command(command)
-            default = command(config=_preset_defaults(algo, rest))
-            with validation_deferred():  # checked below, so an error names its flag
-                options = tyro.cli(command, args=rest, prog=f"pgax train {algo}",
-                                   default=default,
-                                   description=f"{algorithms()[algo].summary}. "
-                                   + (TrainOptions.__doc__ or ""))
-            options = validated(options)
+            if argv[1] in algorithms():
+                fields = _fields_of_command(train_command(argv[1]))
+            algo, options = parse_train(argv[1:])
             choose_xla_cores(algo, options)
             run_train(algo, options)
             return 0

@@ -2,7 +2,7 @@
 
 Being part of the state (not a wrapper around the environment) means they are saved, restored
 and vmapped with the parameters: a reloaded agent sees observations scaled exactly as in
-training (the failure behind SB3 #468 and CleanRL #310 in REFERENCES.md).
+training (the failure behind Stable-Baselines3 issue #468 and CleanRL issue #310).
 """
 
 from __future__ import annotations

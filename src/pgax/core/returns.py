@@ -1,6 +1,6 @@
 """Multi-step return targets and advantages (time-major, jittable, vmappable).
 
-Conventions for a rollout of T steps (DESIGN.md):
+Conventions for a rollout of T steps:
 
 - ``rewards[t]`` is R_{t+1}, the reward that followed action A_t in state S_t;
 - ``discounts[t]`` is γ_t = γ·(1 − terminated_t): zero when S_{t+1} is terminal;

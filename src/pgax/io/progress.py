@@ -1,4 +1,4 @@
-"""Run a compiled loop in chunks so the host can show a progress bar between them."""
+"""pgax's one progress bar, and running a compiled loop in chunks so that it can move."""
 
 from __future__ import annotations
 
@@ -6,6 +6,37 @@ from collections.abc import Callable
 
 import jax
 import numpy as np
+
+
+class ProgressBar:
+    """A rich progress bar of `total` units with optional text fields after the count
+    (steps/s, the latest return); `show=False` draws nothing. A context manager."""
+
+    def __init__(self, description: str, total: float, unit: str = "", fields=(),
+                 show: bool = True):
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        count = "{task.completed:,.0f}/{task.total:,.0f}" + (f" {unit}" if unit else "")
+        columns = [TextColumn("{task.description}"), BarColumn(), TextColumn(count)]
+        columns += [TextColumn(f"{{task.fields[{name}]}}") for name in fields]
+        self.progress = Progress(*columns, TimeElapsedColumn(), disable=not show)
+        self.progress.__enter__()
+        self.task = self.progress.add_task(description, total=total,
+                                           **{name: "" for name in fields})
+
+    def update(self, completed: float, **fields) -> None:
+        self.progress.update(self.task, completed=completed, **fields)
+
+    def close(self) -> None:
+        if self.progress is not None:
+            self.progress.__exit__(None, None, None)
+            self.progress = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def run_in_chunks(step: Callable, state, total: int, chunk: int, description: str,
@@ -16,14 +47,9 @@ def run_in_chunks(step: Callable, state, total: int, chunk: int, description: st
     and the remainder). Metrics are pytrees with the iteration axis at `axis=1` (runs vmapped
     first); they are concatenated along it. `on_chunk(state, done)` runs after each chunk.
     """
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     pieces = []
     done = 0
-    columns = (TextColumn("{task.description}"), BarColumn(),
-               TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn())
-    with Progress(*columns, disable=not show, transient=False) as progress:
-        task = progress.add_task(description, total=total)
+    with ProgressBar(description, total, show=show) as progress:
         while done < total:
             n = min(chunk, total - done)
             state, metrics = step(state, n)
@@ -32,7 +58,7 @@ def run_in_chunks(step: Callable, state, total: int, chunk: int, description: st
             done += n
             if on_chunk is not None:
                 on_chunk(state, done)
-            progress.update(task, completed=done)
+            progress.update(done)
     metrics = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *pieces)
     return state, metrics
 

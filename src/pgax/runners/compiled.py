@@ -17,7 +17,7 @@ rollout cheap on a CPU, where every XLA op costs microseconds whatever its size:
   whose episode ends takes the next one by a select, instead of a reset per step;
 - the environment is stepped with `step_env` (gymnax's step without its auto-reset), so the true
   final observation of an ended episode is kept: a time-limit cut bootstraps from v of that
-  observation, never from the reset one (DESIGN.md conventions).
+  observation, never from the reset one (Pardo et al. 2018, "Time limits in RL").
 """
 
 from __future__ import annotations

@@ -11,8 +11,8 @@
 A callback overrides any of `on_start(trainer)`, `on_iterations(trainer, steps)` (a host
 runner reports inside a chunk, for a smooth progress bar), `on_evaluation(event)` and
 `on_end(trainer)`. Callbacks run in the order of their `order` (lower first; equal orders
-keep the order given): stopping rules first (−100), the user's at 0, checkpoints last (100),
-so a checkpoint knows whether the run is about to stop.
+keep the order given): stopping rules first (−100), then the checkpoint (−50, so that it is
+written before any user code runs), the user's at 0, the progress bar at 50.
 """
 
 from __future__ import annotations
@@ -99,25 +99,20 @@ class OnEval(Callback):
 
 
 class ProgressBar(Callback):
-    """A rich progress bar: steps per run, steps/s over all runs, the latest return."""
+    """pgax's progress bar (pgax.io.progress): steps per run, steps/s over all runs, the
+    latest evaluation's mean return."""
 
     order = 50
 
     def __init__(self, description: str):
         self.description = description
-        self.progress = None
+        self.bar = None
 
     def on_start(self, trainer) -> None:
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+        from pgax.io.progress import ProgressBar as Bar
 
-        self.progress = Progress(
-            TextColumn("{task.description}"), BarColumn(),
-            TextColumn("{task.completed:,.0f}/{task.total:,.0f} steps"),
-            TextColumn("{task.fields[rate]}"), TextColumn("{task.fields[ret]}"),
-            TimeElapsedColumn())
-        self.progress.__enter__()
-        self.task = self.progress.add_task(self.description,
-                                           total=trainer.schedule.total_steps, rate="", ret="")
+        self.bar = Bar(self.description, trainer.schedule.total_steps, "steps",
+                       fields=("rate", "ret"))
         self.last_return = float("nan")
         if trainer.history.eval_returns:
             self.last_return = float(np.mean(trainer.history.eval_returns[-1]))
@@ -126,8 +121,8 @@ class ProgressBar(Callback):
     def _show(self, trainer, steps: float) -> None:
         elapsed = trainer.train_seconds()
         rate = steps * trainer.runner.runs / elapsed if elapsed > 0 else float("nan")
-        self.progress.update(self.task, completed=steps, rate=f"{rate:,.0f} steps/s",
-                             ret=f"eval return {self.last_return:.1f}")
+        self.bar.update(steps, rate=f"{rate:,.0f} steps/s",
+                        ret=f"eval return {self.last_return:.1f}")
 
     def on_iterations(self, trainer, steps: float) -> None:
         self._show(trainer, steps)
@@ -137,9 +132,9 @@ class ProgressBar(Callback):
         self._show(event.trainer, event.steps)
 
     def on_end(self, trainer) -> None:
-        if self.progress is not None:
-            self.progress.__exit__(None, None, None)
-            self.progress = None
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 class TensorBoard(Callback):
@@ -186,12 +181,23 @@ class MetricsCSV(Callback):
 
 class Checkpoint(Callback):
     """The training checkpoint (`checkpoint.safetensors` in a directory) after every
-    evaluation, written atomically: the runner's whole state and the history so far."""
+    evaluation, written atomically: the runner's whole state and the history so far.
 
-    order = 100
+    It runs after the stopping rules and before the user's callbacks, so that a callback
+    that raises (or a Ctrl-C there) still finds this evaluation checkpointed; when a later
+    callback stops the run, the checkpoint is marked finished at the end."""
+
+    order = -50
 
     def __init__(self, path):
         self.path = Path(path)
+        self.finished = False
 
     def on_evaluation(self, event: Evaluation) -> None:
-        event.trainer.save_checkpoint(self.path, finished=event.stopping)
+        self.finished = event.stopping
+        event.trainer.save_checkpoint(self.path, finished=self.finished)
+
+    def on_end(self, trainer) -> None:
+        if trainer.stopping and not self.finished and trainer.history.eval_steps:
+            trainer.save_checkpoint(self.path, finished=True)
+            self.finished = True
