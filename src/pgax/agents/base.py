@@ -133,10 +133,9 @@ class AgentConfig:
 
     @property
     def name(self) -> str:
-        """The name the algorithm is registered under (pgax.agents.registry)."""
-        from pgax.agents.registry import name_of
-
-        return name_of(type(self))
+        """The name the algorithm is registered under (`pgax.agents.registry.register` sets
+        it on the class), or the class's name."""
+        return type(self).__dict__.get("REGISTERED_NAME") or type(self).__name__
 
     @property
     def recurrent(self) -> bool:

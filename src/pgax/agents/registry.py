@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from pgax.agents.base import ActorCriticAgent, AgentConfig
 from pgax.errors import ConfigError
 from pgax.nets.networks import NetworkConfig
 
@@ -32,8 +33,6 @@ _ALGORITHMS: dict[str, Algorithm] = {}
 
 def register(name: str, config: type, agent: type, summary: str) -> Algorithm:
     """Make `name` trainable; registering a name again replaces it."""
-    from pgax.agents.base import ActorCriticAgent, AgentConfig
-
     if not (isinstance(config, type) and issubclass(config, AgentConfig)
             and dataclasses.is_dataclass(config)):
         raise ConfigError(f"{name}'s config {config!r} must be a dataclass deriving from "
@@ -42,6 +41,7 @@ def register(name: str, config: type, agent: type, summary: str) -> Algorithm:
         raise ConfigError(f"{name}'s agent {agent!r} must derive from "
                           "pgax.agents.ActorCriticAgent.")
     algorithm = Algorithm(name, config, agent, summary)
+    config.REGISTERED_NAME = name  # what config.name reports
     _ALGORITHMS[name] = algorithm
     return algorithm
 
