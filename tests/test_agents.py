@@ -315,12 +315,14 @@ def test_gaussian_heads_for_box_actions_and_their_log_probability():
         np.testing.assert_allclose(log_probs, expected, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.learning
 def test_ppo_solves_cartpole_with_its_defaults():
     # A random policy balances CartPole for about 22 steps; 475 is "solved".
     run = train("ppo", "CartPole-v1", 300_000, seeds=2, progress=False, evals=2)
     assert run.eval_return_mean >= 475
 
 
+@pytest.mark.learning
 def test_a2c_and_reinforce_improve_on_cartpole():
     a2c = train("a2c", "CartPole-v1", 100_000, seeds=2, progress=False, evals=2)
     reinforce = train("reinforce", "CartPole-v1", 150_000, seeds=2, progress=False, evals=2)
@@ -419,6 +421,7 @@ def test_ppo_kl_update_moves_beta_by_the_kl_it_measures():
     assert float(after.own.kl_coef) != 0.5  # this step size moves π far enough to change β
 
 
+@pytest.mark.learning
 def test_ppo_kl_learns_cartpole_far_above_a_random_policy():
     run = train("ppo_kl", "CartPole-v1", 150_000, seeds=2, progress=False, evals=2)
     assert run.eval_return_mean >= 150  # a random policy: about 22
@@ -474,6 +477,7 @@ def test_cacla_var_repeats_the_update_by_td_error_over_its_std():
         train("cacla", "CartPole-v1", 10_000, progress=False)
 
 
+@pytest.mark.learning
 def test_cacla_learns_pendulum_far_above_a_random_policy():
     run = train("cacla", "Pendulum-v1", 300_000, seeds=1, progress=False, evals=1, gamma=0.95,
                 normalize_observations=True, normalize_rewards=True)
@@ -483,18 +487,18 @@ def test_cacla_learns_pendulum_far_above_a_random_policy():
 def test_conjugate_gradient_matches_a_direct_solve_of_the_fisher_system():
     from jax.flatten_util import ravel_pytree
 
-    from pgax.agents.trpo import _join, _split, conjugate_gradient
+    from pgax.agents.trpo import conjugate_gradient, join_actor, split_actor
     from pgax.nets.networks import kl_divergence
 
     agent = _agent("trpo", hidden_sizes=(4,), num_envs=2, rollout_length=6)
     state = agent.init(jax.random.PRNGKey(0), 10)
     batch = _batch(jax.random.PRNGKey(7), agent, state)
     obs, old = batch.observations.reshape(-1, 4), batch.policy_outputs.reshape(-1, 3)
-    actor, rest = _split(state.params)
+    actor, rest = split_actor(state.params)
     flat, unravel = ravel_pytree(actor)
 
     def mean_kl(f):
-        outputs = agent.policy_outputs(_join(unravel(f), rest), obs)[0]
+        outputs = agent.policy_outputs(join_actor(unravel(f), rest), obs)[0]
         return jnp.mean(kl_divergence(agent.action_spec, old, outputs))
 
     fisher = jax.hessian(mean_kl)(flat) + 0.1 * jnp.eye(flat.size)
@@ -530,11 +534,13 @@ def test_trpo_step_keeps_the_kl_limit_and_improves_the_surrogate():
                                                               rel=1e-3, abs=1e-6)
 
 
+@pytest.mark.learning
 def test_trpo_solves_cartpole():
     run = train("trpo", "CartPole-v1", 300_000, seeds=2, progress=False, evals=2)
     assert run.eval_return_mean >= 475
 
 
+@pytest.mark.learning
 def test_kl_pg_improves_on_its_reference_while_staying_close_to_it():
     reference = train("ppo", "CartPole-v1", 4096, seeds=1, num_envs=4, progress=False,
                       evals=1, eval_episodes=32)

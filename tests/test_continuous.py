@@ -61,6 +61,7 @@ def test_tanh_bounds_reach_the_agents_and_keep_actions_in_the_box():
         - log_abs_det_squash(run_.agent.action_spec, batch.actions), rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.learning
 def test_ppo_with_tanh_squashed_actions_learns_pendulum():
     run = train("ppo", "Pendulum-v1", 200_000, seeds=1, progress=False, evals=1,
                 action_bounds="tanh", num_envs=16, rollout_length=128, epochs=10,
@@ -127,6 +128,7 @@ def test_cacla_rejects_nothing_it_can_use_and_names_a_bad_optimizer():
     assert agent.init(jax.random.PRNGKey(0), 1).opt_state == ()
 
 
+@pytest.mark.learning
 def test_cacla_reaches_the_flag_of_mountain_car_continuous():
     # Never reaching the flag scores at most 0 (the zero action) and a uniformly random
     # policy about −33; reaching it is worth +100 minus the fuel.

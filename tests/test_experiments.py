@@ -27,6 +27,7 @@ def _find(curves, *words):
     return curves[label]
 
 
+@pytest.mark.learning
 def test_gradient_bandit_reproduces_figure_2_5(tmp_path):
     curves = _run("gradient-bandit", tmp_path)["curves"]
     final = {label: c["final"] for label, c in curves.items()}
@@ -53,6 +54,7 @@ def _check_corridor_level(summary, label_words):
         assert summary["final_100_episode_mean"][label] == pytest.approx(level)
 
 
+@pytest.mark.learning
 def test_short_corridor_reinforce_reproduces_figure_13_1(tmp_path):
     summary = _run("short-corridor-reinforce", tmp_path)
     _check_corridor_level(summary, ["2^-13"])
@@ -63,6 +65,7 @@ def test_short_corridor_reinforce_reproduces_figure_13_1(tmp_path):
     assert summary["optimal_start_value"] == pytest.approx(OPTIMAL_VALUE)
 
 
+@pytest.mark.learning
 def test_short_corridor_baseline_reproduces_figure_13_2(tmp_path):
     summary = _run("short-corridor-baseline", tmp_path)
     _check_corridor_level(summary, ["REINFORCE α = 2^-13"])
@@ -73,6 +76,7 @@ def test_short_corridor_baseline_reproduces_figure_13_2(tmp_path):
     assert first[baseline_label] > plain + 10, first  # clearly better early
 
 
+@pytest.mark.learning
 def test_aliased_gridworld_learns_the_stochastic_policy(tmp_path):
     summary = _run("aliased-gridworld", tmp_path)
     assert (tmp_path / "policy.png").stat().st_size > 0
@@ -86,6 +90,7 @@ def test_aliased_gridworld_learns_the_stochastic_policy(tmp_path):
     assert summary["mean_steps_stochastic"] < 6
 
 
+@pytest.mark.learning
 def test_rock_paper_scissors_self_play_and_exploiters(tmp_path):
     summary = _run("rock-paper-scissors", tmp_path)
     assert summary["self_play_average_kl_to_uniform"] < 0.05
@@ -97,6 +102,7 @@ def test_rock_paper_scissors_self_play_and_exploiters(tmp_path):
     assert summary["fixed_opponent_final_prob_paper"] > 0.9  # the deterministic best response
 
 
+@pytest.mark.learning
 def test_gradient_free_search_reaches_the_optimum_on_reinforces_budget(tmp_path):
     summary = _run("gradient-free", tmp_path)
     finals = summary["final_exact_start_value"]

@@ -53,6 +53,7 @@ class PatternBandit(gym.Env):
         return {"cue": np.zeros(2, np.float32), "colour": 1}, reward, True, False, {}
 
 
+@pytest.mark.learning
 def test_host_ppo_solves_gymnasium_cartpole_like_the_compiled_runner():
     # The compiled runner's test asks 475 of PPO with its defaults (test_agents.py).
     run = train("ppo", "gymnasium:CartPole-v1", 300_000, seeds=2, evals=2, eval_episodes=8,
@@ -152,6 +153,7 @@ def test_multidiscrete_distribution_matches_independent_parts():
                                atol=1e-6)
 
 
+@pytest.mark.learning
 def test_ppo_learns_a_multidiscrete_action_from_a_dict_observation():
     envs = make_host(PatternBandit, 2)
     assert envs.observation_shape == (5,)  # the Box's 2 numbers and a one-hot of 3

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pgax import presets
-from pgax.agents import make_config
+from pgax.agents import make_config, with_overrides
 from pgax.errors import ConfigError
 from pgax.training import callbacks as cb
 from pgax.training import setup
@@ -76,7 +76,7 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     if config is None:
         config = make_config(algo, **presets.overrides_for(env, algo, preset, overrides))
     elif overrides:
-        config = dataclasses.replace(config, **overrides)
+        config = with_overrides(config, **overrides)
     sweep = check_sweep(sweep, config)
     plan = make_schedule(steps, evals, config.steps_per_iteration)
     runner = training_runner(env, config, plan, seeds=seeds, seed=seed, sweep=sweep,

@@ -40,6 +40,7 @@ from pgax.agents.registry import (
     make_agent,
     make_config,
     register,
+    with_overrides,
 )
 from pgax.agents.reinforce import ReinforceAgent, ReinforceConfig
 from pgax.agents.trpo import TRPOAgent, TRPOConfig
@@ -50,4 +51,5 @@ __all__ = [
     "PPOConfig", "PPOKLAgent", "PPOKLConfig", "ReinforceAgent", "ReinforceConfig", "TRPOAgent",
     "TRPOConfig", "algorithms", "complete_episode_mask", "config_from_dict",
     "explained_variance", "fields_of", "get", "make_agent", "make_config", "register",
+    "with_overrides",
 ]

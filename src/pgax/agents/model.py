@@ -11,14 +11,8 @@ import math
 import jax
 import jax.numpy as jnp
 
-from pgax.nets.networks import (
-    ActionSpec,
-    ActorCriticNetwork,
-    NetworkConfig,
-    initial_carry,
-    log_prob,
-    sample_categorical,
-)
+from pgax.nets.action_distributions import distribution_for
+from pgax.nets.networks import ActionSpec, ActorCriticNetwork, NetworkConfig, initial_carry
 
 
 def flat(x, sequences: bool):
@@ -48,12 +42,14 @@ class ActorCriticModel:
             return ()
         return initial_carry(self.network_config, batch)
 
+    @property
+    def distribution(self):
+        """The action distribution of the policy head (pgax.nets.action_distributions)."""
+        return distribution_for(self.action_spec)
+
     def dummy_actions(self, batch: int):
-        if self.action_spec.kind == "multi_discrete":
-            return jnp.zeros((batch, self.action_spec.parts), jnp.int32)
-        if self.action_spec.discrete:
-            return jnp.zeros(batch, jnp.int32)
-        return jnp.zeros((batch, self.action_spec.action_dim), jnp.float32)
+        dist = self.distribution
+        return jnp.zeros((batch, *dist.action_shape), dist.action_dtype)
 
     def init_params(self, key):
         observation = jnp.zeros((1, *self.observation_shape), jnp.float32)
@@ -133,15 +129,10 @@ class ActorCriticModel:
 
     def sample_actions(self, outputs, values, noise):
         """(A, ln π(A|S), v, head output) with A drawn from the head output by `noise`."""
-        if self.action_spec.discrete:
-            actions = sample_categorical(self.action_spec, outputs, noise)
-        else:
-            mean, log_std = jnp.split(outputs, 2, axis=-1)
-            actions = mean + jnp.exp(log_std) * noise
-        return actions, log_prob(self.action_spec, outputs, actions), values, outputs
+        dist = self.distribution
+        actions = dist.sample(outputs, noise)
+        return actions, dist.log_prob(outputs, actions), values, outputs
 
     def action_noise(self, key, shape: tuple[int, ...]):
         """The randomness for a rollout's actions, [*shape, A], drawn in one call."""
-        if self.action_spec.discrete:
-            return jax.random.gumbel(key, (*shape, self.action_spec.num_actions))
-        return jax.random.normal(key, (*shape, self.action_spec.action_dim))
+        return self.distribution.noise(key, shape)

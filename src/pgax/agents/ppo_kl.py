@@ -21,7 +21,7 @@ from pgax.agents import terms
 from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields, check_entropy
 from pgax.agents.registry import register
 from pgax.core.losses import adaptive_kl_coefficient
-from pgax.nets.networks import kl_divergence
+from pgax.nets.action_distributions import distribution_for
 
 
 def check_kl_fields(config) -> None:
@@ -68,7 +68,7 @@ class KLState(NamedTuple):
 def adapt_kl_coefficient(agent, state, whole, reference_outputs):
     """β after PPO's rule, from d = mean KL(reference‖π_new) over the whole batch."""
     outputs, _ = agent.minibatch_outputs(state.params, whole)
-    d = jnp.mean(kl_divergence(agent.action_spec, reference_outputs, outputs))
+    d = jnp.mean(distribution_for(agent.action_spec).kl(reference_outputs, outputs))
     own = state.own._replace(kl_coef=adaptive_kl_coefficient(state.own.kl_coef, d,
                                                              agent.config.kl_target))
     return state._replace(own=own), {"kl_after_update": d}

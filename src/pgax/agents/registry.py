@@ -94,6 +94,13 @@ def make_config(name: str, **overrides):
     return config_class(**overrides)
 
 
+def with_overrides(config, **overrides):
+    """`config` with `overrides` (its own fields or its network's, flat), checked as
+    `make_config` checks them."""
+    values = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+    return make_config(name_of(type(config)), **dict(values, **overrides))
+
+
 def config_from_dict(name: str, values: dict):
     """A config back from `dataclasses.asdict(config)` (as results and checkpoints store it);
     JSON lists become tuples."""

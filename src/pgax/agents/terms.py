@@ -19,7 +19,7 @@ import jax.numpy as jnp
 
 from pgax.agents.model import flat
 from pgax.core.losses import entropy_loss, policy_gradient_loss, td_value_loss
-from pgax.nets.networks import entropy, kl_divergence, log_prob
+from pgax.nets.action_distributions import distribution_for
 
 
 class Samples(NamedTuple):
@@ -45,7 +45,7 @@ def samples(agent, outputs, values, minibatch, normalize_advantages: bool,
                                      minibatch.advantages, minibatch.targets, minibatch.weights))
     old_outputs = (flat(minibatch.policy_outputs, recurrent) if reference_outputs is None
                    else reference_outputs)
-    log_probs = log_prob(agent.action_spec, outputs, actions)
+    log_probs = distribution_for(agent.action_spec).log_prob(outputs, actions)
     weights = weights * weights.size / jnp.maximum(jnp.sum(weights), 1.0)
     if normalize_advantages:
         mean = jnp.mean(advantages * weights)
@@ -68,13 +68,13 @@ def value_loss(s: Samples, clip_eps: float | None = None):
 
 def entropies(agent, s: Samples):
     """H[π(·|S)] of every sample."""
-    return entropy(agent.action_spec, s.outputs)
+    return distribution_for(agent.action_spec).entropy(s.outputs)
 
 
 def kl(agent, s: Samples):
     """mean KL(π_old(·|S) ‖ π(·|S)), exact, with π_old (or the reference) held constant."""
-    return jnp.mean(s.weights * kl_divergence(agent.action_spec,
-                                              jax.lax.stop_gradient(s.old_outputs), s.outputs))
+    divergence = distribution_for(agent.action_spec).kl
+    return jnp.mean(s.weights * divergence(jax.lax.stop_gradient(s.old_outputs), s.outputs))
 
 
 def actor_critic_loss(policy_loss, value, sample_entropies, s: Samples, hyper):

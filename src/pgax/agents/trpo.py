@@ -26,7 +26,7 @@ from pgax.agents import terms
 from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields
 from pgax.agents.registry import register
 from pgax.errors import ConfigError
-from pgax.nets.networks import kl_divergence, log_prob
+from pgax.nets.action_distributions import distribution_for
 
 ACTOR = ("actor_torso", "policy_head")
 
@@ -94,33 +94,35 @@ def conjugate_gradient(matvec, b, iterations: int):
     return x
 
 
-def _split(params):
+def split_actor(params):
+    """(the actor's parameters — torso and policy head —, the rest)."""
     inner = params["params"]
     actor = {k: inner[k] for k in ACTOR}
     rest = {k: v for k, v in inner.items() if k not in ACTOR}
     return actor, rest
 
 
-def _join(actor, rest):
+def join_actor(actor, rest):
+    """The inverse of `split_actor`."""
     return {"params": {**rest, **actor}}
 
 
 def natural_policy_step(agent, params, observations, actions, old_log_probs, old_outputs,
                         advantages):
     """TRPO's accepted actor step on one batch; returns (new params, metrics)."""
-    config, spec = agent.config, agent.action_spec
-    actor, rest = _split(params)
+    config, dist = agent.config, distribution_for(agent.action_spec)
+    actor, rest = split_actor(params)
     flat_actor, unravel = ravel_pytree(actor)
 
     def outputs_of(flat):
-        return agent.policy_outputs(_join(unravel(flat), rest), observations)[0]
+        return agent.policy_outputs(join_actor(unravel(flat), rest), observations)[0]
 
     def surrogate(flat):
-        ratio = jnp.exp(log_prob(spec, outputs_of(flat), actions) - old_log_probs)
+        ratio = jnp.exp(dist.log_prob(outputs_of(flat), actions) - old_log_probs)
         return jnp.mean(ratio * advantages)
 
     def mean_kl(flat):
-        return jnp.mean(kl_divergence(spec, old_outputs, outputs_of(flat)))
+        return jnp.mean(dist.kl(old_outputs, outputs_of(flat)))
 
     gradient = jax.grad(surrogate)(flat_actor)
     kl_gradient = jax.grad(mean_kl)
@@ -147,7 +149,7 @@ def natural_policy_step(agent, params, observations, actions, old_log_probs, old
         "trpo_kl": jnp.where(accepted, kls[first], 0.0),
         "trpo_improvement": jnp.where(accepted, improvements[first], 0.0),
     }
-    return _join(unravel(new_flat), rest), metrics
+    return join_actor(unravel(new_flat), rest), metrics
 
 
 @dataclasses.dataclass(frozen=True)

@@ -26,6 +26,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from pgax import env_ids
 from pgax.envs.spec import box_action_spec
 from pgax.errors import ConfigError
 from pgax.nets.action_distributions import distribution_for
@@ -390,11 +391,10 @@ def make_host(env, num_envs: int, seed: int = 0, vectorization: str = "serial",
     if not isinstance(env, str):
         factory, name = _as_factory(env), getattr(env, "__name__", "custom")
     else:
-        name = env
-        if name.startswith("envpool:"):
-            backend, name = "envpool", name.split(":", 1)[1]
-        elif name.startswith("gymnasium:"):
-            backend, name = "gymnasium", name.split(":", 1)[1]
+        parsed = env_ids.parse(env)
+        name = parsed.name
+        if parsed.prefixed:
+            backend = parsed.source
         if backend is None and not is_atari(name) and _envpool_has(name):
             backend = "envpool"
         if backend == "envpool":

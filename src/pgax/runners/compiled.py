@@ -31,7 +31,7 @@ import numpy as np
 
 from pgax.agents.base import ActorCriticAgent, AgentState, Batch
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
-from pgax.nets.networks import env_action, greedy_action
+from pgax.nets.action_distributions import distribution_for
 from pgax.runners import devices
 from pgax.runners.protocol import episode_metrics
 
@@ -109,7 +109,7 @@ class CompiledRunner:
             core_after, (actions, log_probs, values, outputs) = self.agent.act_step(
                 agent_state, core, obs, starts, noise_t)
             raw_next, next_state, reward, terminated, _ = step_env(
-                keys_t, env_state, env_action(spec, actions), params)
+                keys_t, env_state, distribution_for(spec).env_action(actions), params)
             reward = jnp.asarray(reward, jnp.float32)
             terminated = jnp.asarray(terminated, bool)
             truncated = jnp.logical_and(is_truncated(next_state, params), ~terminated)
@@ -194,13 +194,13 @@ class CompiledRunner:
             core, (outputs, values) = self.agent.step_outputs(
                 agent_state.params, core, self._observe(agent_state, raw), starts)
             if greedy:
-                actions = greedy_action(spec, outputs)
+                actions = distribution_for(spec).greedy(outputs)
             else:
                 noise = self.agent.action_noise(step_key, (episodes,))
                 actions = self.agent.sample_actions(outputs, values, noise)[0]
             keys = jax.random.split(jax.random.fold_in(step_key, 1), episodes)
             raw, env_state, reward, terminated, _ = step_env(
-                keys, env_state, env_action(spec, actions), params)
+                keys, env_state, distribution_for(spec).env_action(actions), params)
             total = total + jnp.where(done, 0.0, reward)
             ended = jnp.logical_or(terminated, is_truncated(env_state, params))
             return t + 1, env_state, raw, total, jnp.logical_or(done, ended), core

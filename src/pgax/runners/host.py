@@ -35,7 +35,7 @@ from pgax.agents.base import ActorCriticAgent, AgentState, Batch
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
 from pgax.envs.host import ActionMap, HostVectorEnv, steps_limit
 from pgax.nets.action_distributions import distribution_for
-from pgax.nets.networks import describe_mlp_actor, greedy_action, log_prob
+from pgax.nets.networks import describe_mlp_actor
 
 
 class RolloutData(NamedTuple):
@@ -268,7 +268,7 @@ class HostRunner:
             outputs, values = agent.policy_outputs(agent_state.params, flat)
             outputs = outputs.reshape((*lead, -1))
             values = values.reshape(lead)
-            log_probs = log_prob(agent.action_spec, outputs, actions)
+            log_probs = distribution_for(agent.action_spec).log_prob(outputs, actions)
         else:
             outputs, values, log_probs = data.policy_outputs, data.values, data.log_probs
         rewards = jnp.asarray(data.rewards)
@@ -325,7 +325,7 @@ class HostRunner:
             else:
                 carry, action, _, _, outputs = self._act(agent_state, carry, raw, starts,
                                                          self._noise(rng, (count,)))
-                action = np.asarray(greedy_action(spec, outputs) if greedy else action)
+                action = np.asarray(distribution_for(spec).greedy(outputs) if greedy else action)
             step = envs.step(self.action_map(action))
             running += np.where(np.isnan(returns), step.rewards, 0.0)
             for index, value, _ in step.finished:
