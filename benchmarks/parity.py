@@ -52,18 +52,30 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True)
     parser.add_argument("--compare")
     parser.add_argument("--cases", nargs="*", default=list(CASES))
+    parser.add_argument("--json", help="with --compare: write the verdicts here")
     args = parser.parse_args(argv)
     results = {name: final_parameters(CASES[name]) for name in args.cases}
     np.savez(args.out, **results)
     if args.compare:
         before = np.load(args.compare)
-        different = 0
+        different, verdicts = 0, {}
         for name, after in results.items():
             old = before[name]
             same = old.shape == after.shape and np.array_equal(old, after)
             gap = float(np.max(np.abs(old - after))) if old.shape == after.shape else np.inf
             different += not same
             print(f"{name:28s} {'bit-identical' if same else 'DIFFERENT'}  max |Δ| = {gap:.3g}")
+            verdicts[name] = {"case": CASES[name], "bit_identical": bool(same),
+                              "max_abs_difference": gap, "parameters": int(after.size)}
+        if args.json:
+            import json
+            import os
+            import time
+
+            with open(args.json, "w") as handle:
+                json.dump({"command": " ".join(sys.argv), "xla_flags": os.environ.get(
+                    "XLA_FLAGS", ""), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                    "cases": verdicts}, handle, indent=2)
         return 1 if different else 0
     return 0
 
