@@ -101,3 +101,64 @@ def test_an_interrupted_train_says_where_its_checkpoint_is(tmp_path, monkeypatch
     (tmp_path / "checkpoint.safetensors").write_bytes(b"")
     assert main(args) == 130
     assert f"the last checkpoint is in {tmp_path}" in capsys.readouterr().err
+
+
+def test_version_and_whole_numbers_written_in_scientific_notation(capsys):
+    from importlib.metadata import version
+
+    from pgax.cli import parse_train
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"pgax {version('pgax')}"
+    _, options = parse_train(["ppo", "--steps", "1e6"])
+    assert options.steps == 1_000_000 and isinstance(options.steps, int)
+    assert parse_train(["ppo", "--steps", "300_000"])[1].steps == 300_000
+    done = _pgax("train", "ppo", "--steps", "2.5e-3")
+    assert done.returncode == 2 and "not a whole number" in done.stdout + done.stderr
+
+
+def test_every_config_field_is_a_flag_with_its_default_and_the_preset_applies():
+    from pgax.cli import parse_train
+
+    _, options = parse_train(["ppo", "--max-grad-norm", "None", "--optimizer", "rmsprop",
+                              "--no-anneal-lr", "--activation", "relu", "--value-clip-eps",
+                              "0.2", "--no-normalize-advantages", "--initial-log-std", "-1"])
+    config = options.config
+    assert config.max_grad_norm is None and config.optimizer == "rmsprop"
+    assert not config.anneal_lr and config.network.activation == "relu"
+    assert config.value_clip_eps == 0.2 and not config.normalize_advantages
+    assert config.network.initial_log_std == -1.0
+    _, cacla = parse_train(["cacla", "--env", "Pendulum-v1", "--cacla-variance"])
+    assert cacla.config.cacla_variance and cacla.config.network.std == "fixed"
+    _, mujoco = parse_train(["ppo", "--env", "HalfCheetah-v5", "--epochs", "3"])
+    assert mujoco.config.epochs == 3  # the flag wins over the preset ...
+    assert mujoco.config.num_envs == 1 and mujoco.config.normalize_observations  # ... the rest
+    shown = _pgax("train", "ppo", "--env", "HalfCheetah-v5", "--help").stdout
+    assert "(default: 2048)" in shown and "--kl-coef" not in shown
+
+
+def test_kl_pg_takes_a_trained_run_as_its_reference(tmp_path, monkeypatch):
+    import jax
+    import numpy as np
+
+    from pgax import api, cli, load_agent
+
+    first = tmp_path / "first"
+    assert main(["train", "ppo", "--steps", "2048", "--seeds", "1", "--evals", "1",
+                 "--no-progress", "--no-tensorboard", "--out", str(first)]) == 0
+    given = {}
+
+    def train(*args, **kwargs):
+        given.update(kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(api, "train", train)
+    monkeypatch.setattr(cli, "choose_xla_cores", lambda algo, options: None)
+    assert main(["train", "kl_pg", "--reference", str(first), "--out",
+                 str(tmp_path / "second")]) == 130
+    _, state = load_agent(first)
+    for got, saved in zip(jax.tree.leaves(given["reference_params"]),
+                          jax.tree.leaves(state.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(saved)[0])
+    done = _pgax("train", "ppo", "--reference", str(first))
+    assert done.returncode == 2 and "--reference" in done.stdout + done.stderr

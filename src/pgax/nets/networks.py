@@ -184,15 +184,26 @@ class NetworkConfig:
     """The shape of an actor-critic network; validated on construction."""
 
     torso: Literal["mlp", "nature_cnn", "minatar_cnn"] = "mlp"
+    """the torso: an MLP, or a CNN for image observations (Mnih et al. 2015's Nature CNN,
+    Young & Tian 2019's MinAtar CNN)"""
     hidden_sizes: tuple[int, ...] = (64, 64)
+    """widths of the MLP torso's hidden layers"""
     activation: Literal["tanh", "relu"] = "tanh"
+    """the MLP torso's activation"""
     shared_torso: bool = False
+    """one torso under both the policy and the value head, instead of one each"""
     std: Literal["fixed", "state_independent", "state_dependent"] = "state_independent"
+    """Gaussian σ: fixed, one learned σ per action dimension, or a learned function σ(s)"""
     initial_log_std: float = 0.0
+    """ln σ at the start (and always, for a fixed σ)"""
     action_bounds: Literal["clip", "tanh"] = "clip"
+    """continuous actions: clip the Gaussian sample to the box, or squash it by tanh"""
     core: Literal["none", "gru", "lstm"] = "none"
+    """recurrent agent state after the torso (GRU or LSTM), or none"""
     core_size: int = 128
-    auxiliary: tuple[str, ...] = ()  # any of AUXILIARY_TARGETS
+    """units of the GRU/LSTM core"""
+    auxiliary: tuple[Literal["reward", "next_observation"], ...] = ()
+    """auxiliary predictions from the policy torso (feed-forward agents), trained alongside"""
 
     @property
     def recurrent(self) -> bool:
