@@ -180,6 +180,16 @@ def test_identity_ignores_config_fields_newer_than_the_checkpoint(tmp_path):
                             {"algo": "ppo", "config": {"learning_rate": 0.01}})
     with pytest.raises(CheckpointError, match="its algo is 'ppo'"):
         load_training_state(path, {"state": state}, {"algo": "a2c", "config": {}})
+    # The network is a nested config: its new fields are tolerated, a changed one is named.
+    nested = {"algo": "ppo", "config": {"network": {"hidden_sizes": [64, 64]}}}
+    save_training_state(path, {"state": state}, {"eval_steps": np.array([1])}, {
+        "identity": nested, "progress": {}})
+    load_training_state(path, {"state": state}, {"algo": "ppo", "config": {"network": {
+        "hidden_sizes": [64, 64], "a_new_network_field": 1}}})
+    with pytest.raises(CheckpointError, match=r"its hidden_sizes is \[64, 64\], this run's is "
+                                              r"\[32\]"):
+        load_training_state(path, {"state": state},
+                            {"algo": "ppo", "config": {"network": {"hidden_sizes": [32]}}})
 
 
 def test_atomic_writes_replace_whole_files_with_the_usual_permissions(tmp_path):

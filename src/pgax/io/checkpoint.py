@@ -101,12 +101,10 @@ def load_training_state(path, templates: dict, identity: dict):
         theirs = saved.get(key)
         if key == "config" and isinstance(value, dict) and isinstance(theirs, dict):
             # A config field the checkpoint lacks was added to pgax after it was written.
-            value = {k: v for k, v in value.items() if k in theirs}
+            value = _known_fields(value, theirs)
+            if theirs != value:
+                key, value, theirs = _first_difference(value, theirs)
         if theirs != value:
-            if key == "config" and isinstance(value, dict) and isinstance(theirs, dict):
-                key = next(k for k in sorted(set(value) | set(theirs))
-                           if value.get(k) != theirs.get(k))
-                value, theirs = value.get(key), theirs.get(key)
             raise CheckpointError(
                 f"checkpoint {path} was written by a different run: its {key} is {theirs!r}, "
                 f"this run's is {value!r}; resume with the same arguments, or train into "
@@ -120,6 +118,24 @@ def load_training_state(path, templates: dict, identity: dict):
         states[name] = _restore(path, mine, template)
     history = {k[len("history/"):]: v for k, v in tensors.items() if k.startswith("history/")}
     return states, history, description
+
+
+def _known_fields(value: dict, theirs: dict) -> dict:
+    """`value` without the fields (at any depth) that `theirs` does not have."""
+    return {k: _known_fields(v, theirs[k]) if isinstance(v, dict) and isinstance(theirs[k], dict)
+            else v for k, v in value.items() if k in theirs}
+
+
+def _first_difference(value: dict, theirs: dict):
+    """(field name, this run's value, the checkpoint's) of the first field that differs,
+    nested fields named by their own name (`hidden_sizes`, not `network`)."""
+    for k in sorted(set(value) | set(theirs)):
+        mine, saved = value.get(k), theirs.get(k)
+        if isinstance(mine, dict) and isinstance(saved, dict) and mine != saved:
+            return _first_difference(mine, saved)
+        if mine != saved:
+            return k, mine, saved
+    return "config", value, theirs
 
 
 def _open(path, format_tag: str = FORMAT):
