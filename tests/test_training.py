@@ -58,7 +58,7 @@ class VPGAgent(agents.ActorCriticAgent):
 def vpg():
     agents.register("vpg", VPGConfig, VPGAgent, "vanilla policy gradient (a test)")
     yield "vpg"
-    agents.registry._ALGORITHMS.pop("vpg")
+    agents.unregister("vpg")
 
 
 @pytest.mark.learning
@@ -143,3 +143,12 @@ def test_stop_at_return_means_the_mean_over_runs_on_the_host_runner_too():
     never = pgax.train("a2c", "gymnasium:CartPole-v1", 2 * 16 * 8, seeds=2,
                        stop_at_return=1e9, **kwargs)
     assert len(never.eval_steps) == 4 and never.solved_at_s is None
+
+
+def test_the_docs_table_of_algorithms_lists_every_registered_one():
+    from pathlib import Path
+
+    table = (Path(__file__).parent.parent / "docs" / "agents.md").read_text()
+    rows = {line.split("|")[1].strip().strip("`") for line in table.splitlines()
+            if line.startswith("| `")}
+    assert set(agents.algorithms()) <= rows, set(agents.algorithms()) - rows

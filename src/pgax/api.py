@@ -77,6 +77,10 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
         config = make_config(algo, **presets.overrides_for(env, algo, preset, overrides))
     elif overrides:
         config = with_overrides(config, **overrides)
+    if config is not None and config.name != algo:
+        raise ConfigError(f"config is a {config.name} config ({type(config).__name__}), but "
+                          f"algo is {algo!r}; pass the config of {algo}, or algo="
+                          f"{config.name!r}.")
     sweep = check_sweep(sweep, config)
     plan = make_schedule(steps, evals, config.steps_per_iteration)
     runner = training_runner(env, config, plan, seeds=seeds, seed=seed, sweep=sweep,

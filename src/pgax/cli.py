@@ -90,8 +90,8 @@ class TrainOptions:
 class ReferenceOption:
     reference: Path | None = None
     """a trained run's directory (or its agent.safetensors): its run 0 is the fixed
-    reference policy the KL is measured to, and training starts from it (default: the
-    initial policy)"""
+    reference policy the KL is measured to, and training starts from it; None: the initial
+    policy"""
 
 
 def train_command(algo: str, defaults=None) -> type:
@@ -123,7 +123,12 @@ def _reference_params(path: Path):
     from pgax.api import load_agent
 
     directory = path.parent if path.suffix == ".safetensors" else path
-    _, state = load_agent(directory)
+    agent, state = load_agent(directory)
+    if agent.config.normalize_observations:
+        raise ConfigError(
+            f"--reference {path} was trained with --normalize-observations; its policy needs "
+            "its own observation statistics, which kl_pg does not carry yet; give a run "
+            "trained without them.")
     return jax.tree.map(lambda x: x[0], state.params)
 
 
@@ -361,13 +366,22 @@ def flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
+FLAG_OF = {"reference_params": "--reference"}  # Python arguments with a flag of another name
+
+
 def name_flags(message: str, fields) -> str:
     """A ConfigError's sentence with the field names it mentions written as flags:
-    'learning_rate is -1.0; ...' → '--learning-rate is -1.0; ...'."""
-    for name in sorted(fields, key=len, reverse=True):
-        pattern = rf"(?<![\w-]){re.escape(name)}(?![\w-])" if "_" in name else \
-            rf"^{re.escape(name)}(?= is )|(?<=; ){re.escape(name)}(?= is )"
-        message = re.sub(pattern, flag(name), message)
+    'learning_rate is -1.0; ...' → '--learning-rate is -1.0; ...', "use core='none'" →
+    'use --core none'. A one-word field is rewritten where it is the subject ('X is', 'its
+    X is') or assigned, not in prose."""
+    for name in sorted([*fields, *FLAG_OF], key=len, reverse=True):
+        option = FLAG_OF.get(name, flag(name))
+        name_ = re.escape(name)
+        message = re.sub(rf"(?<![\w.-]){name_}=(['\"]?)([^'\",;) ]+)\1", rf"{option} \2",
+                         message)
+        pattern = rf"(?<![\w-]){name_}(?![\w-])" if "_" in name else \
+            rf"(?:^|(?<=; )|(?<=its )){name_}(?= is )"
+        message = re.sub(pattern, option, message)
     return message
 
 
@@ -420,8 +434,9 @@ def parse_train(argv: list[str]):
     default = command(config=_preset_defaults(algo, rest))
     with validation_deferred():  # checked below, so that an error names its flag
         options = tyro.cli(command, args=rest, prog=f"pgax train {algo}", default=default,
-                           description=f"{algorithms()[algo].summary}. "
-                           + (TrainOptions.__doc__ or ""))
+                           description=f"{algorithms()[algo].summary}. Trains on --env and "
+                           "writes results.json, metrics.csv, learning_curve.png, "
+                           "agent.safetensors, checkpoint.safetensors and tensorboard/ to --out.")
     return algo, validated(options)
 
 

@@ -63,7 +63,8 @@ _ALGORITHM = {
     ("minatar", "ppo"): {"num_envs": 64, "rollout_length": 128, "epochs": 4,
                          "minibatches": 8, "learning_rate": 5e-4, "entropy_coef": 0.01},
 }
-_ALGORITHM[("mujoco", "ppo_kl")] = dict(_ALGORITHM[("mujoco", "ppo")], clip_eps=None)
+_ALGORITHM[("mujoco", "ppo_kl")] = {k: v for k, v in _ALGORITHM[("mujoco", "ppo")].items()
+                                 if k != "clip_eps"}
 
 
 def family(env) -> str:

@@ -3,7 +3,7 @@
     config = pgax.agents.make_config("ppo", learning_rate=3e-4)
     agent = pgax.agents.make_agent(config, action_spec, observation_shape)
 
-`ALGORITHMS` lists the registered names in order: ppo, ppo_kl, trpo, kl_pg, a2c, reinforce,
+`algorithms()` lists the registered names in order: ppo, ppo_kl, trpo, kl_pg, a2c, reinforce,
 cacla, and any registered later (`register`). Shared machinery lives in `base` (config
 fields, state, the update skeleton), `model` (what the network computes), `sgd` (minibatch
 epochs, the optimiser) and `terms` (the pieces of a loss).
@@ -40,6 +40,7 @@ from pgax.agents.registry import (
     make_agent,
     make_config,
     register,
+    unregister,
     with_overrides,
 )
 from pgax.agents.reinforce import ReinforceAgent, ReinforceConfig
@@ -51,5 +52,5 @@ __all__ = [
     "PPOConfig", "PPOKLAgent", "PPOKLConfig", "ReinforceAgent", "ReinforceConfig", "TRPOAgent",
     "TRPOConfig", "algorithms", "complete_episode_mask", "config_from_dict",
     "explained_variance", "fields_of", "get", "make_agent", "make_config", "register",
-    "with_overrides",
+    "unregister", "with_overrides",
 ]

@@ -18,12 +18,17 @@ import dataclasses
 from typing import ClassVar, Literal
 
 from pgax.agents import terms
-from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields, check_entropy
+from pgax.agents.base import (
+    ActorCriticAgent,
+    RecurrentAgentConfig,
+    check_advantage_fields,
+    check_entropy,
+)
 from pgax.agents.registry import register
 
 
 @dataclasses.dataclass(frozen=True)
-class A2CConfig(AgentConfig):
+class A2CConfig(RecurrentAgentConfig):
     """A2C defaults for classic control (Stable-Baselines3 zoo-like: 8 envs × 5 steps, RMSProp)."""
 
     num_envs: int = 8

@@ -1,7 +1,8 @@
 """What every deep agent shares: its config's common fields, its state, the data it learns from,
 and the skeleton of its update, whose algorithm-specific steps are hooks.
 
-    agent = pgax.agents.make_agent("ppo", action_spec, observation_shape, learning_rate=3e-4)
+    agent = pgax.agents.make_agent(pgax.agents.make_config("ppo", learning_rate=3e-4),
+                                   action_spec, observation_shape)
     state = agent.init(key, total_iterations)
     carry, (actions, log_probs, values, outputs) = agent.act_step(state, carry, obs, starts, noise)
     state, metrics = agent.update(state, batch, key)
@@ -81,11 +82,9 @@ class AgentConfig:
     """scale rewards by the running standard deviation of the discounted return"""
     auxiliary_coef: float = 1.0
     """weight of the auxiliary heads' losses (network.auxiliary)"""
-    sequence_length: int | None = None
-    """recurrent training sequences of this many steps (None: whole rollouts)"""
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "value_coef")
-    RECURRENT: ClassVar[bool] = True  # whether the algorithm accepts a recurrent core
+    RECURRENT: ClassVar[bool] = False  # whether the algorithm accepts a recurrent core
     EPISODIC: ClassVar[bool] = False  # whether each rollout must hold whole episodes
     ACTIONS: ClassVar[tuple[str, ...]] = ("discrete", "multi_discrete", "continuous")
 
@@ -109,22 +108,8 @@ class AgentConfig:
         check_non_negative("auxiliary_coef", self.auxiliary_coef)
         if self.network.recurrent and not self.RECURRENT:
             raise ConfigError(
-                f"core is {self.network.core!r}; recurrent cores are for the policy-gradient "
-                f"surrogates (ppo, ppo_kl, a2c, reinforce, kl_pg), not {self.name}; use "
-                "core='none'.")
-        if self.sequence_length is not None:
-            check_count("sequence_length", self.sequence_length)
-            if self.rollout_length % self.sequence_length:
-                raise ConfigError(
-                    f"sequence_length is {self.sequence_length}; it must divide rollout_length "
-                    f"= {self.rollout_length} so that the rollout cuts into whole sequences.")
-        sequences = self.num_envs * (self.rollout_length // (self.sequence_length
-                                                             or self.rollout_length))
-        if self.network.recurrent and sequences % self.minibatches:
-            raise ConfigError(
-                f"minibatches is {self.minibatches} with a recurrent core; a minibatch is a set "
-                f"of whole sequences, so it must divide their number, num_envs × "
-                f"rollout_length / sequence_length = {sequences}.")
+                f"core is {self.network.core!r}, but {self.name} takes no recurrent core; use "
+                "core='none', or an algorithm with a policy-gradient surrogate.")
         batch = self.num_envs * self.rollout_length
         if batch % self.minibatches:
             raise ConfigError(
@@ -153,6 +138,32 @@ class AgentConfig:
     @property
     def updates_per_iteration(self) -> int:
         return self.epochs * self.minibatches
+
+
+@dataclasses.dataclass(frozen=True)
+class RecurrentAgentConfig(AgentConfig):
+    """The fields of an algorithm that also takes a recurrent core (network.core)."""
+
+    sequence_length: int | None = None
+    """recurrent training sequences of this many steps (None: whole rollouts)"""
+
+    RECURRENT: ClassVar[bool] = True
+
+    def check(self) -> None:
+        super().check()
+        if self.sequence_length is not None:
+            check_count("sequence_length", self.sequence_length)
+            if self.rollout_length % self.sequence_length:
+                raise ConfigError(
+                    f"sequence_length is {self.sequence_length}; it must divide rollout_length "
+                    f"= {self.rollout_length} so that the rollout cuts into whole sequences.")
+        sequences = self.num_envs * (self.rollout_length // (self.sequence_length
+                                                             or self.rollout_length))
+        if self.network.recurrent and sequences % self.minibatches:
+            raise ConfigError(
+                f"minibatches is {self.minibatches} with a recurrent core; a minibatch is a set "
+                f"of whole sequences, so it must divide their number, num_envs × "
+                f"rollout_length / sequence_length = {sequences}.")
 
 
 class AgentState(NamedTuple):

@@ -48,7 +48,6 @@ class CACLAConfig(AgentConfig):
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
                                             "value_coef")
-    RECURRENT: ClassVar[bool] = False
     ACTIONS: ClassVar[tuple[str, ...]] = ("continuous",)
 
     def check(self):

@@ -22,14 +22,19 @@ import jax.numpy as jnp
 
 from pgax._checks import check_choice
 from pgax.agents import terms
-from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields, check_entropy
+from pgax.agents.base import (
+    ActorCriticAgent,
+    RecurrentAgentConfig,
+    check_advantage_fields,
+    check_entropy,
+)
 from pgax.agents.ppo_kl import adapt_kl_coefficient, check_kl_fields
 from pgax.agents.registry import register
 from pgax.errors import ConfigError
 
 
 @dataclasses.dataclass(frozen=True)
-class KLPGConfig(AgentConfig):
+class KLPGConfig(RecurrentAgentConfig):
     """A2C-style policy gradient (GAE advantages) with a KL penalty toward a fixed policy."""
 
     num_envs: int = 8

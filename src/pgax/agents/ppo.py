@@ -24,13 +24,18 @@ import jax.numpy as jnp
 
 from pgax._checks import check_step_size
 from pgax.agents import terms
-from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields, check_entropy
+from pgax.agents.base import (
+    ActorCriticAgent,
+    RecurrentAgentConfig,
+    check_advantage_fields,
+    check_entropy,
+)
 from pgax.agents.registry import register
 from pgax.core.losses import ppo_clip_loss
 
 
 @dataclasses.dataclass(frozen=True)
-class PPOConfig(AgentConfig):
+class PPOConfig(RecurrentAgentConfig):
     """PPO with the clip objective. Defaults: PureJaxRL's CartPole settings (128 steps,
     4 epochs × 4 minibatches, clip 0.2, entropy 0.01) with 8 envs and a step size of 1e-3,
     annealed: greedy return 500 on CartPole-v1 after 300k steps in 9 of 9 seeds, where 16

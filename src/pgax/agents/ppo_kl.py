@@ -18,7 +18,12 @@ import jax.numpy as jnp
 
 from pgax._checks import check_step_size
 from pgax.agents import terms
-from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields, check_entropy
+from pgax.agents.base import (
+    ActorCriticAgent,
+    RecurrentAgentConfig,
+    check_advantage_fields,
+    check_entropy,
+)
 from pgax.agents.registry import register
 from pgax.core.losses import adaptive_kl_coefficient
 from pgax.nets.action_distributions import distribution_for
@@ -31,7 +36,7 @@ def check_kl_fields(config) -> None:
 
 
 @dataclasses.dataclass(frozen=True)
-class PPOKLConfig(AgentConfig):
+class PPOKLConfig(RecurrentAgentConfig):
     """PPO's defaults (8 envs × 128 steps, 4 epochs × 4 minibatches, Adam 1e-3 annealed) with
     the KL penalty in place of the clip."""
 

@@ -46,6 +46,12 @@ def register(name: str, config: type, agent: type, summary: str) -> Algorithm:
     return algorithm
 
 
+def unregister(name: str) -> None:
+    """Remove `name` from the registry (a test's or a notebook's own algorithm)."""
+    get(name)
+    del _ALGORITHMS[name]
+
+
 def algorithms() -> dict[str, Algorithm]:
     """Every registered algorithm, by name, in the order registered."""
     return dict(_ALGORITHMS)

@@ -16,12 +16,12 @@ import dataclasses
 from typing import ClassVar
 
 from pgax.agents import terms
-from pgax.agents.base import ActorCriticAgent, AgentConfig, check_entropy, gae_advantages
+from pgax.agents.base import ActorCriticAgent, RecurrentAgentConfig, check_entropy, gae_advantages
 from pgax.agents.registry import register
 
 
 @dataclasses.dataclass(frozen=True)
-class ReinforceConfig(AgentConfig):
+class ReinforceConfig(RecurrentAgentConfig):
     """Monte-Carlo returns minus a learned baseline, one gradient step per batch of episodes."""
 
     num_envs: int = 4

@@ -58,7 +58,6 @@ class TRPOConfig(AgentConfig):
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
                                             "value_coef")
-    RECURRENT: ClassVar[bool] = False
 
     def check(self):
         super().check()

@@ -27,8 +27,10 @@ import numpy as np
 from pgax.errors import CheckpointError
 from pgax.io.files import write_atomic
 
-FORMAT = "pgax-agent-state/1"
-TRAINING_FORMAT = "pgax-training-state/1"
+# /2: the agent state and config of one module per algorithm (the network a nested config,
+# the algorithm's own state under `own`); files of /1 are refused by name.
+FORMAT = "pgax-agent-state/2"
+TRAINING_FORMAT = "pgax-training-state/2"
 
 
 def _name(path) -> str:
@@ -159,8 +161,13 @@ def _open(path, format_tag: str = FORMAT):
     metadata = header.get("__metadata__") or {}
     if metadata.get("format") != format_tag:
         what = "agent state" if format_tag == FORMAT else "training checkpoint"
+        found = metadata.get("format")
+        if isinstance(found, str) and found.split("/")[0] == format_tag.split("/")[0]:
+            raise CheckpointError(f"{path} is a pgax {what} of an earlier format ({found!r}; "
+                                  f"this pgax reads {format_tag!r}); train it again, or load "
+                                  "it with the pgax version that wrote it.")
         raise CheckpointError(f"{path} is a safetensors file, but not a pgax {what} "
-                              f"(format {metadata.get('format')!r}, expected {format_tag!r}).")
+                              f"(format {found!r}, expected {format_tag!r}).")
     return tensors, metadata
 
 

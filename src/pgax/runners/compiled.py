@@ -210,6 +210,21 @@ class CompiledRunner:
         return jax.lax.while_loop(cond, body, init)[3]
 
 
+def check_fits(params, template, name: str) -> None:
+    """ConfigError unless `params` has the structure and shapes of the network's `template`."""
+    from pgax.errors import ConfigError
+
+    def shapes(tree):
+        return jax.tree.map(lambda x: tuple(jnp.shape(x)), tree)
+
+    if jax.tree.structure(params) != jax.tree.structure(template) or \
+            shapes(params) != shapes(template):
+        raise ConfigError(
+            f"{name} do not fit this run's network: they were trained with other layers, "
+            "observations or actions; give parameters of the same network on the same "
+            "environment.")
+
+
 class IteratedChunk:
     """`chunk` calls of a compiled iteration and then a compiled evaluation, with the
     interface of the one-program chunk (`lower(...).compile()`, then call)."""
@@ -308,14 +323,18 @@ class CompiledTraining:
         start = initial_params if initial_params is not None else reference_params
         if start is not None or reference_params is not None:
             agent_state = state.agent
+            one_run = jax.tree.map(lambda x: x[0], agent_state.params)
             if reference_params is not None:
+                check_fits(reference_params, one_run, "reference_params")
                 agent_state = self.agent.with_reference(agent_state,
                                                         self._every_run(reference_params))
             if start is not None:
+                check_fits(start, one_run, "initial_params")
                 agent_state = agent_state._replace(params=self._every_run(start))
             state = state._replace(agent=agent_state)
         self.state = state
         self.compile_seconds = time.perf_counter() - started
+        self.untimed_seconds = 0.0  # evaluation runs inside the chunk program, so it is timed
         self._compiled = False
 
     def _every_run(self, params):

@@ -30,6 +30,7 @@ class HostTraining:
         self.eval_episodes, self.greedy_eval = eval_episodes, greedy_eval
         self.vectorization = vectorization
         self.compile_seconds = 0.0
+        self.untimed_seconds = 0.0  # evaluation: not training, so not in steps/s
         self.runners, self.states, self.eval_envs = [], [], []
         self._compiled_update = None
         try:
@@ -91,11 +92,12 @@ class HostTraining:
         table = {name: np.asarray([[rows[r][i][name] for r in range(self.runs)]
                                    for i in range(chunk)]) for name in names}
         last = index * chunk + chunk - 1
-        returns = []
+        returns, began = [], time.perf_counter()
         for run, (runner, state) in enumerate(zip(self.runners, self.states, strict=True)):
             rng = np.random.default_rng(self.seed * 7_919 + run * 31 + last)
             returns.append(runner.evaluate(state.agent, self.eval_envs[run],
                                            greedy=self.greedy_eval, rng=rng))
+        self.untimed_seconds += time.perf_counter() - began
         return table, np.stack(returns)
 
     def state_arrays(self) -> dict:

@@ -11,6 +11,8 @@ A runner holds the state of every run it trains (the runs of a seed × sweep gri
 - `agent_states()`: every run's agent state, stacked over runs, on the host;
 - `final_state()`: what `Run.final_state` holds (has `.agent`);
 - `compile_seconds`: compilation done so far, including any inside training;
+- `untimed_seconds`: other time spent inside `train_and_evaluate` that is not training (a
+  host runner's evaluation episodes), excluded from the training time as compilation is;
 - `runs`, `kind` ("compiled", "host", ...), `env_name`, `agent`, and `close()`.
 """
 
@@ -28,6 +30,7 @@ class TrainingRunner(Protocol):
     env_name: str
     agent: object
     compile_seconds: float
+    untimed_seconds: float
 
     def compile(self) -> None: ...
 

@@ -56,11 +56,14 @@ def check_agent_fits(config, spec, shape, name: str, episode_limit) -> None:
             f"torso is {network.torso!r}, which needs image observations [H, W, C]; {name} "
             f"observes shape {shape}; use torso='mlp'.")
     if spec.kind not in type(config).ACTIONS:
+        from pgax.agents import algorithms
+
         kinds = {"discrete": "Discrete", "multi_discrete": "MultiDiscrete", "continuous": "Box"}
+        able = [a.name for a in algorithms().values() if spec.kind in a.config.ACTIONS]
         raise ConfigError(
             f"{algo} handles {', '.join(kinds[k] for k in type(config).ACTIONS)} action spaces; "
-            f"{name} has a {kinds[spec.kind]} action space. Use it on another environment "
-            "(Pendulum-v1, MountainCarContinuous-v0 for Box), or ppo/a2c/reinforce.")
+            f"{name} has a {kinds[spec.kind]} action space. Use another environment, or one "
+            f"of {', '.join(able)}.")
     if (type(config).EPISODIC and episode_limit is not None
             and config.rollout_length < episode_limit):
         raise ConfigError(

@@ -75,6 +75,8 @@ class Trainer:
         self._earlier_train_s = 0.0
         self._train_started: float | None = None
         self._compile_at_start = 0.0
+        self._untimed_at_start = 0.0
+        self._callback_seconds = 0.0  # in callbacks (checkpoints, logs, the user's): not training
 
     # ---- time ----------------------------------------------------------------------------
 
@@ -82,8 +84,11 @@ class Trainer:
         """Training time so far, compilation excluded, over every session of the run."""
         if self._train_started is None:
             return self._earlier_train_s
-        now = self.runner.compile_seconds - self._compile_at_start
-        return (time.perf_counter() - self._train_started - now + self._earlier_train_s)
+        untimed = self._untimed() - self._untimed_at_start + self._callback_seconds
+        return time.perf_counter() - self._train_started - untimed + self._earlier_train_s
+
+    def _untimed(self) -> float:
+        return self.runner.compile_seconds + getattr(self.runner, "untimed_seconds", 0.0)
 
     def mark_solved(self) -> None:
         if self.solved_at_s is None:
@@ -124,12 +129,14 @@ class Trainer:
     def fit(self) -> History:
         """Train the remaining chunks, evaluating after each; returns the history."""
         runner, schedule = self.runner, self.schedule
-        self._compile_at_start = runner.compile_seconds
         if self.first_chunk < schedule.chunks:
-            began = time.perf_counter()
             runner.compile()
-            self.compile_s += time.perf_counter() - began
-            self._compile_at_start = runner.compile_seconds
+        # The runner's compilation so far (building its programs, initialising the runs,
+        # compiling ahead of time) is compile_s; what it compiles while training is added.
+        self.compile_s += runner.compile_seconds - self._compile_at_start
+        self._compile_at_start = runner.compile_seconds
+        self._untimed_at_start = self._untimed()
+        self._callback_seconds = 0.0
         self._train_started = time.perf_counter()
         for callback in self.callbacks:
             callback.on_start(self)
@@ -142,8 +149,12 @@ class Trainer:
                 self.history.eval_steps.append(steps)
                 self.history.eval_returns.append(returns)
                 event = Evaluation(self, index, steps, metrics, returns)
-                for callback in self.callbacks:
-                    callback.on_evaluation(event)
+                began = time.perf_counter()
+                try:
+                    for callback in self.callbacks:
+                        callback.on_evaluation(event)
+                finally:
+                    self._callback_seconds += time.perf_counter() - began
                 if self.stopping:
                     break
         finally:
@@ -156,8 +167,10 @@ class Trainer:
         return self.history
 
     def _report(self, steps: float) -> None:
+        began = time.perf_counter()
         for callback in self.callbacks:
             callback.on_iterations(self, steps)
+        self._callback_seconds += time.perf_counter() - began
 
 
 def refuse_to_overwrite(path) -> None:
