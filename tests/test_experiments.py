@@ -117,3 +117,19 @@ def test_unknown_experiment_and_bad_runs_are_refused():
         experiments.run("figure-99")
     with pytest.raises(ConfigError, match="runs"):
         experiments.run("gradient-bandit", runs=1)
+
+
+@pytest.mark.learning
+def test_off_policy_lag_shows_importance_sampling_variance_growing_with_the_lag(tmp_path):
+    from pgax.experiments import off_policy_lag
+
+    summary = off_policy_lag.run(runs=2, out=tmp_path, show_progress=False, steps=100_000,
+                                 lags=(0, 64))
+    by = summary["by_setting"]
+    # Full per-decision IS multiplies ratios along the rollout: its weights' variance grows
+    # with the lag (measured at the default size: 68 → 299 at k = 64), V-trace's does not.
+    assert by["is k=64"]["advantage_variance"] > 2 * by["is k=0"]["advantage_variance"]
+    assert by["vtrace k=64"]["advantage_variance"] < by["is k=64"]["advantage_variance"]
+    assert by["vtrace k=0"]["final_return_mean"] > 100  # a random policy: about 22
+    for name in ("off-policy-lag.png", "curves.csv", "summary.json"):
+        assert (tmp_path / name).stat().st_size > 0

@@ -205,7 +205,7 @@ class Solve:
 
 EXPERIMENT_NAMES = Literal[
     "gradient-bandit", "short-corridor-reinforce", "short-corridor-baseline",
-    "aliased-gridworld", "rock-paper-scissors", "gradient-free",
+    "aliased-gridworld", "rock-paper-scissors", "gradient-free", "off-policy-lag",
 ]
 
 

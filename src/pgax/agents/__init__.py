@@ -4,7 +4,7 @@
     agent = pgax.agents.make_agent(config, action_spec, observation_shape)
 
 `algorithms()` lists the registered names in order: ppo, ppo_kl, trpo, kl_pg, a2c, reinforce,
-cacla, and any registered later (`register`). Shared machinery lives in `base` (config
+cacla, impala, and any registered later (`register`). Shared machinery lives in `base` (config
 fields, state, the update skeleton), `model` (what the network computes), `sgd` (minibatch
 epochs, the optimiser) and `terms` (the pieces of a loss).
 """
@@ -14,7 +14,7 @@ from __future__ import annotations
 # Importing an algorithm's module registers it: in this order, the order `algorithms()` and
 # the CLI list them.
 # isort: off
-from pgax.agents import ppo, ppo_kl, trpo, kl_pg, a2c, reinforce, cacla  # noqa: F401
+from pgax.agents import ppo, ppo_kl, trpo, kl_pg, a2c, reinforce, cacla, impala  # noqa: F401
 # isort: on
 
 from pgax.agents.a2c import A2CAgent, A2CConfig
@@ -28,6 +28,7 @@ from pgax.agents.base import (
     explained_variance,
 )
 from pgax.agents.cacla import CACLAAgent, CACLAConfig
+from pgax.agents.impala import IMPALAAgent, IMPALAConfig
 from pgax.agents.kl_pg import KLPGAgent, KLPGConfig
 from pgax.agents.ppo import PPOAgent, PPOConfig
 from pgax.agents.ppo_kl import PPOKLAgent, PPOKLConfig
@@ -48,7 +49,8 @@ from pgax.agents.trpo import TRPOAgent, TRPOConfig
 
 __all__ = [
     "A2CAgent", "A2CConfig", "ActorCriticAgent", "AgentConfig", "AgentState", "Algorithm",
-    "Batch", "CACLAAgent", "CACLAConfig", "KLPGAgent", "KLPGConfig", "Minibatch", "PPOAgent",
+    "Batch", "CACLAAgent", "CACLAConfig", "IMPALAAgent", "IMPALAConfig", "KLPGAgent",
+    "KLPGConfig", "Minibatch", "PPOAgent",
     "PPOConfig", "PPOKLAgent", "PPOKLConfig", "ReinforceAgent", "ReinforceConfig", "TRPOAgent",
     "TRPOConfig", "algorithms", "complete_episode_mask", "config_from_dict",
     "explained_variance", "fields_of", "get", "make_agent", "make_config", "register",

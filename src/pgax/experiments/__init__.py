@@ -10,7 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from pgax.experiments import aliased_gridworld, gradient_bandit, rock_paper_scissors, short_corridor
+from pgax.experiments import (
+    aliased_gridworld,
+    gradient_bandit,
+    off_policy_lag,
+    rock_paper_scissors,
+    short_corridor,
+)
 
 EXPERIMENTS: dict[str, tuple[Callable, int, str]] = {
     # name: (function, default runs, one line for --help)
@@ -27,6 +33,9 @@ EXPERIMENTS: dict[str, tuple[Callable, int, str]] = {
                             "self-play, an exploiter and a fixed opponent"),
     "gradient-free": (short_corridor.run_gradient_free, 100,
                       "hill climbing and ES against REINFORCE on the same episode budget"),
+    "off-policy-lag": (off_policy_lag.run, 4,
+                       "IMPALA with the behaviour policy k updates behind: V-trace, "
+                       "importance sampling, no correction"),
 }
 
 

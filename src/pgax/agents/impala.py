@@ -1,0 +1,174 @@
+"""IMPALA's learner: an actor-critic update on data from a lagging behaviour policy, corrected
+by V-trace (Espeholt et al. 2018, arXiv 1802.01561), by the lecture's per-decision importance
+sampling, or not at all.
+
+The data were gathered by a behaviour policy μ (parameters some updates older than the
+learner's, in a distributed run the parameters an actor last received); the learner's π
+computes ρ_t = π(A_t|S_t)/μ(A_t|S_t) from the stored ln μ(A_t|S_t) and
+
+- `correction="vtrace"`: v_s = V(S_s) + Σ_t γ^{t−s} (Π_{i<t} c_i) ρ̄_t δ_t, with ρ̄_t =
+  min(ρ̄, ρ_t), c_i = λ min(c̄, ρ_i) (eqs. 1–2); the value regresses on v_s and the policy
+  follows min(ρ̄, ρ_s)(R_{s+1} + γ v_{s+1} − V(S_s)) ∇ ln π(A_s|S_s) (eq. 4). Truncating the
+  ratios bootstraps "when the action is unlikely" (Lecture 6), which bounds the variance.
+- `correction="is"`: the per-decision importance-sampled return of the whole rollout,
+  G_t = ρ_t (R_{t+1} + γ G_{t+1}) + (1 − ρ_t) V(S_t) (Sutton & Barto eq. 7.13, Precup et al.
+  2000), and the advantage G_t − V(S_t): unbiased for π, with a variance that grows with the
+  product of ratios.
+- `correction="none"`: the same returns with every ratio taken as 1: on-policy arithmetic on
+  off-policy data, biased toward μ's values as the lag grows.
+
+`policy_lag=k` makes the behaviour policy the learner's parameters of k updates before (a ring
+of the last k parameter sets in the agent's own state), so the compiled runner reproduces the
+off-policy problem of asynchronous actors exactly and repeatably, without a cluster.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar, Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from pgax._checks import check_choice, check_step_size
+from pgax.agents import terms
+from pgax.agents.base import ActorCriticAgent, AgentConfig, check_entropy
+from pgax.agents.registry import register
+from pgax.core.losses import policy_gradient_loss
+from pgax.core.off_policy import importance_ratios, importance_sampled_n_step_returns, vtrace
+from pgax.errors import ConfigError
+
+CORRECTIONS = ("vtrace", "is", "none")
+
+
+@dataclasses.dataclass(frozen=True)
+class IMPALAConfig(AgentConfig):
+    """IMPALA's learner on 16 envs × 32 steps, one RMSProp-free Adam step per batch."""
+
+    num_envs: int = 16
+    rollout_length: int = 32
+    epochs: int = 1
+    minibatches: int = 1
+    learning_rate: float = 1e-3
+    anneal_lr: bool = True
+    correction: Literal["vtrace", "is", "none"] = "vtrace"
+    """how the returns correct for the behaviour policy: V-trace, per-decision importance
+    sampling, or none"""
+    clip_rho: float = 1.0
+    """ρ̄ of V-trace: the ratio's cap in its TD errors and policy gradient"""
+    clip_c: float = 1.0
+    """c̄ of V-trace: the ratio's cap in its traces"""
+    vtrace_lambda: float = 1.0
+    """λ of V-trace's traces c_i = λ min(c̄, ρ_i)"""
+    entropy_coef: float = 0.01
+    """weight c_H of the entropy bonus"""
+    policy_lag: int = 0
+    """act with the learner's parameters of this many updates before (compiled runs: the
+    ablation of asynchronous actors' lag)"""
+
+    SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "entropy_coef",
+                                            "value_coef")
+
+    def check(self):
+        super().check()
+        check_entropy(self)
+        check_choice("correction", self.correction, CORRECTIONS)
+        check_step_size("clip_rho", self.clip_rho)
+        check_step_size("clip_c", self.clip_c)
+        if not 0.0 <= self.vtrace_lambda <= 1.0:
+            raise ConfigError(f"vtrace_lambda is {self.vtrace_lambda!r}; it must be in [0, 1].")
+        if isinstance(self.policy_lag, bool) or not isinstance(self.policy_lag, int) \
+                or self.policy_lag < 0:
+            raise ConfigError(f"policy_lag is {self.policy_lag!r}; it must be an integer >= 0.")
+        if self.epochs != 1 or self.minibatches != 1:
+            raise ConfigError(
+                f"epochs × minibatches is {self.epochs} × {self.minibatches}; IMPALA's learner "
+                "takes one step per batch (its returns use the parameters of that step).")
+
+
+class LaggedParams(NamedTuple):
+    """The last k parameter sets, oldest at `oldest`: what the behaviour policy acts with."""
+
+    history: object  # the parameter pytree with a leading axis of k
+    oldest: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class IMPALAAgent(ActorCriticAgent):
+    config: IMPALAConfig
+
+    def init_own(self, params):
+        lag = self.config.policy_lag
+        if lag == 0:
+            return ()
+        history = jax.tree.map(lambda x: jnp.broadcast_to(x, (lag, *x.shape)), params)
+        return LaggedParams(history, jnp.zeros((), jnp.int32))
+
+    def behaviour_params(self, state):
+        """The parameters the behaviour policy acts with: k updates old, or the learner's."""
+        if self.config.policy_lag == 0:
+            return state.params
+        return jax.tree.map(lambda h: h[state.own.oldest], state.own.history)
+
+    def act_step(self, state, carry, observations, starts, noise):
+        carry, (outputs, values) = self.step_outputs(self.behaviour_params(state), carry,
+                                                     observations, starts)
+        return carry, self.sample_actions(outputs, values, noise)
+
+    def advantages(self, state, batch):
+        """(advantages, value targets, weights) of the rollout under the learner's π and V."""
+        config = self.config
+        flat = batch.observations.reshape((-1, *self.observation_shape))
+        outputs, values = self.policy_outputs(state.params, flat)
+        outputs = outputs.reshape((*batch.rewards.shape, -1))
+        values = jax.lax.stop_gradient(values.reshape(batch.rewards.shape))
+        target_log_probs = self.model.distribution.log_prob(outputs, batch.actions)
+        ratios = jax.lax.stop_gradient(importance_ratios(target_log_probs, batch.log_probs))
+        next_values = self.next_values(state, batch)
+        discounts = state.hyper["gamma"] * (1.0 - batch.terminated.astype(jnp.float32))
+        truncated = batch.truncated.astype(jnp.float32)
+        if config.correction == "is":
+            returns = importance_sampled_n_step_returns(
+                batch.rewards, discounts, next_values, ratios, batch.rewards.shape[0],
+                truncated=truncated, values=values)
+            advantages, targets = returns - values, returns
+        else:
+            used = ratios if config.correction == "vtrace" else jnp.ones_like(ratios)
+            traced = vtrace(batch.rewards, discounts, values, next_values, used,
+                            config.vtrace_lambda, config.clip_rho, config.clip_c,
+                            truncated=truncated)
+            advantages, targets = traced.pg_advantages, traced.targets
+        weights = (jnp.ones_like(advantages) if batch.valid is None
+                   else batch.valid.astype(jnp.float32))
+        return advantages, targets, weights
+
+    def loss_terms(self, outputs, values, state, minibatch, params):
+        s = terms.samples(self, outputs, values, minibatch, normalize_advantages=False)
+        policy_loss = policy_gradient_loss(s.log_probs, s.advantages, s.weights)
+        value_loss = terms.value_loss(s)
+        entropies = terms.entropies(self, s)
+        total = terms.actor_critic_loss(policy_loss, value_loss, entropies, s, state.hyper)
+        metrics = terms.metrics(s, policy_loss, value_loss, entropies, terms.kl(self, s))
+        # The spread of the score-function weights: the gradient is mean_t(A_t ∇ ln π), so
+        # their variance drives the estimate's (full IS: products of ratios).
+        metrics["advantage_variance"] = jnp.mean(
+            s.weights * (s.advantages - jnp.mean(s.weights * s.advantages)) ** 2)
+        metrics["mean_ratio"] = jnp.mean(s.weights * s.ratio)
+        return total, metrics
+
+    def update(self, state, batch, key, unroll: bool = False):
+        """The learner's step; the parameters it started from join the behaviour ring in
+        place of the oldest, so that the next rollout acts with θ_{n+1−k}."""
+        before = state.params
+        state, metrics = super().update(state, batch, key, unroll)
+        lag = self.config.policy_lag
+        metrics["policy_lag"] = jnp.asarray(float(lag))
+        if lag == 0:
+            return state, metrics
+        oldest = state.own.oldest
+        history = jax.tree.map(lambda h, p: h.at[oldest].set(p), state.own.history, before)
+        return state._replace(own=LaggedParams(history, (oldest + 1) % lag)), metrics
+
+register("impala", IMPALAConfig, IMPALAAgent,
+         "IMPALA's learner: V-trace (or IS, or no) correction of lagging behaviour data "
+         "(Espeholt et al. 2018)")

@@ -1,0 +1,94 @@
+"""IMPALA's learner: V-trace, importance-sampled and uncorrected returns on lagging data."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import pgax
+from pgax import agents
+from pgax.core.off_policy import importance_sampled_n_step_returns, vtrace
+from pgax.errors import ConfigError
+from pgax.spaces import ActionSpec
+
+SPEC = ActionSpec("discrete", num_actions=3)
+
+
+def _agent(**overrides):
+    return agents.make_agent(agents.make_config("impala", num_envs=2, rollout_length=5,
+                                                **overrides), SPEC, (4,))
+
+
+def _batch(agent, state, key, behaviour_shift=0.0):
+    keys = jax.random.split(key, 4)
+    obs = jax.random.normal(keys[0], (5, 2, 4))
+    outputs, values = agent.policy_outputs(state.params, obs.reshape(-1, 4))
+    behaviour = outputs.reshape(5, 2, 3) + behaviour_shift * jnp.arange(3.0)
+    actions = jax.random.categorical(keys[1], behaviour)
+    log_mu = jax.nn.log_softmax(behaviour)[jnp.arange(5)[:, None], jnp.arange(2)[None],
+                                           actions]
+    return agents.Batch(obs, actions, log_mu, values.reshape(5, 2),
+                        jax.random.normal(keys[2], (5, 2)), jnp.zeros((5, 2), bool),
+                        jnp.zeros((5, 2), bool), jax.random.normal(keys[3], (5, 2, 4)),
+                        behaviour)
+
+
+@pytest.mark.parametrize("correction", ["vtrace", "is", "none"])
+def test_the_learners_returns_are_the_formulas_of_its_correction(correction):
+    agent = _agent(correction=correction, clip_rho=1.5, clip_c=0.9, vtrace_lambda=0.8)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    batch = _batch(agent, state, jax.random.PRNGKey(1), behaviour_shift=0.7)
+    advantages, targets, weights = agent.advantages(state, batch)
+    outputs, values = agent.policy_outputs(state.params, batch.observations.reshape(-1, 4))
+    log_pi = jax.nn.log_softmax(outputs.reshape(5, 2, 3))
+    log_pi = log_pi[jnp.arange(5)[:, None], jnp.arange(2)[None], batch.actions]
+    ratios = jnp.exp(log_pi - batch.log_probs)
+    assert float(jnp.max(jnp.abs(ratios - 1))) > 0.05  # the data are off-policy
+    values = values.reshape(5, 2)
+    next_values = agent.next_values(state, batch)
+    discounts = 0.99 * jnp.ones((5, 2))
+    if correction == "is":
+        g = importance_sampled_n_step_returns(batch.rewards, discounts, next_values, ratios, 5,
+                                              values=values)
+        want_adv, want_targets = g - values, g
+    else:
+        used = ratios if correction == "vtrace" else jnp.ones_like(ratios)
+        out = vtrace(batch.rewards, discounts, values, next_values, used, 0.8, 1.5, 0.9)
+        want_adv, want_targets = out.pg_advantages, out.targets
+    np.testing.assert_allclose(advantages, want_adv, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(targets, want_targets, rtol=1e-5, atol=1e-5)
+    assert np.all(np.asarray(weights) == 1)
+
+
+def test_the_behaviour_policy_acts_with_the_parameters_of_k_updates_before():
+    agent = _agent(policy_lag=2, learning_rate=0.05)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    seen = [state.params]
+    for step in range(4):
+        batch = _batch(agent, state, jax.random.PRNGKey(10 + step))
+        state, metrics = agent.update(state, batch, jax.random.PRNGKey(20 + step))
+        seen.append(state.params)
+        assert float(metrics["policy_lag"]) == 2
+    # After n updates the actor uses θ_{n−2}: θ_2 after 4 updates (θ_0 while n < 2).
+    behaviour = agent.behaviour_params(state)
+    for got, want in zip(jax.tree.leaves(behaviour), jax.tree.leaves(seen[2]), strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert not np.array_equal(jax.tree.leaves(seen[2])[0], jax.tree.leaves(seen[4])[0])
+    fresh = _agent(policy_lag=0)
+    fresh_state = fresh.init(jax.random.PRNGKey(0), 10)
+    assert fresh.behaviour_params(fresh_state) is fresh_state.params
+
+
+def test_bad_impala_settings_name_the_field():
+    for overrides, field in [({"correction": "retrace"}, "correction"),
+                             ({"policy_lag": -1}, "policy_lag"), ({"clip_rho": 0.0}, "clip_rho"),
+                             ({"epochs": 2}, "epochs")]:
+        with pytest.raises(ConfigError, match=field):
+            agents.make_config("impala", **overrides)
+
+
+@pytest.mark.learning
+def test_impala_learns_cartpole_with_lagging_actors():
+    run = pgax.train("impala", "CartPole-v1", 200_000, seeds=2, evals=2, progress=False,
+                     policy_lag=4)
+    assert run.eval_return_mean > 200  # a random policy: about 22
