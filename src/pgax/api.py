@@ -39,7 +39,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
           stop_at_return: float | None = None, config=None, callbacks=(), on_eval=None,
           greedy_eval: bool = True, initial_params=None, reference_params=None,
           preset: str | None = None, vectorization: str = "serial", checkpoint=None,
-          resume: bool = False, tensorboard=None, **overrides) -> Run:
+          resume: bool = False, tensorboard=None, actors: int | None = None,
+          address: str | None = None, **overrides) -> Run:
     """Train `algo` (any name in `pgax.agents.algorithms()`) on `env` for `steps` environment
     steps per run; returns a `Run`.
 
@@ -63,7 +64,10 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     environment (pgax.env_ids.parse). `checkpoint` (a directory) gets checkpoint.safetensors
     after every evaluation; `resume=True` carries on from it (a compiled run bit for bit; a
     host run with fresh episodes), refusing a checkpoint of other arguments. `tensorboard` (a
-    directory) gets TensorBoard event files as training goes.
+    directory) gets TensorBoard event files as training goes. `actors=N` runs an algorithm
+    with a distributed form (impala) as N Ray actors and one learner, on an embedded local
+    Ray instance, or on the cluster at `address` ("auto", "HOST:PORT";
+    pgax.runners.distributed).
     """
     started = time.perf_counter()
     check_counts(seeds=seeds, evals=evals, eval_episodes=eval_episodes)
@@ -86,11 +90,12 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     runner = training_runner(env, config, plan, seeds=seeds, seed=seed, sweep=sweep,
                              eval_episodes=eval_episodes, greedy_eval=greedy_eval,
                              initial_params=initial_params, reference_params=reference_params,
-                             vectorization=vectorization)
-    identity = dict(runner=runner.kind, algo=algo, env=host_env_name(env) if runner.kind
-                    == "host" else runner.env_name, steps=steps, evals=evals, seeds=seeds,
-                    seed=seed, sweep=sweep, eval_episodes=eval_episodes,
-                    greedy_eval=greedy_eval, iterations=plan.iterations, chunk=plan.chunk,
+                             vectorization=vectorization, actors=actors, address=address)
+    identity = dict(runner=runner.kind, actors=actors, algo=algo,
+                    env=host_env_name(env) if runner.kind == "host" else runner.env_name,
+                    steps=steps, evals=evals, seeds=seeds, seed=seed, sweep=sweep,
+                    eval_episodes=eval_episodes, greedy_eval=greedy_eval,
+                    iterations=plan.iterations, chunk=plan.chunk,
                     config=dataclasses.asdict(config))
     chosen = [cb.StopAtReturn(stop_at_return)] if stop_at_return is not None else []
     chosen += [cb.OnEval(on_eval)] if on_eval is not None else []

@@ -94,6 +94,15 @@ class ReferenceOption:
     policy"""
 
 
+@dataclasses.dataclass(frozen=True)
+class DistributedOptions:
+    actors: int | None = None
+    """run as this many Ray actors and one learner (an embedded local Ray instance unless
+    --address is given); None: one compiled program"""
+    address: str | None = None
+    """join this Ray cluster ('auto', or HOST:PORT) instead of starting a local instance"""
+
+
 def train_command(algo: str, defaults=None) -> type:
     """The dataclass `pgax train ALGO` parses: TrainOptions and ALGO's config (flat flags)."""
     from pgax.agents import ActorCriticAgent, get
@@ -101,7 +110,9 @@ def train_command(algo: str, defaults=None) -> type:
     algorithm = get(algo)
     bases = (TrainOptions,)
     if algorithm.agent.with_reference is not ActorCriticAgent.with_reference:
-        bases = (TrainOptions, ReferenceOption)
+        bases = (*bases, ReferenceOption)
+    if algorithm.config.DISTRIBUTED:
+        bases = (*bases, DistributedOptions)
     config_type = Annotated[algorithm.config, tyro.conf.OmitArgPrefixes,
                             tyro.conf.arg(name="hyper-parameters")]
     return dataclasses.make_dataclass(
@@ -143,6 +154,8 @@ def run_train(algo: str, options) -> dict:
     extra = {}
     if getattr(options, "reference", None) is not None:
         extra["reference_params"] = _reference_params(options.reference)
+    if getattr(options, "actors", None) is not None or getattr(options, "address", None):
+        extra.update(actors=options.actors, address=options.address)
     run = train(algo, options.env, options.steps, options.seeds, seed=options.seed,
                 evals=options.evals, eval_episodes=options.eval_episodes,
                 greedy_eval=options.greedy_eval, stop_at_return=options.stop_at_return,

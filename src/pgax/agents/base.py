@@ -87,6 +87,7 @@ class AgentConfig:
     RECURRENT: ClassVar[bool] = False  # whether the algorithm accepts a recurrent core
     EPISODIC: ClassVar[bool] = False  # whether each rollout must hold whole episodes
     ACTIONS: ClassVar[tuple[str, ...]] = ("discrete", "multi_discrete", "continuous")
+    DISTRIBUTED: ClassVar[bool] = False  # whether it has actors and a learner for Ray
 
     def __post_init__(self):
         if isinstance(self.network, dict):

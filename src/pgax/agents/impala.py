@@ -68,6 +68,7 @@ class IMPALAConfig(AgentConfig):
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "entropy_coef",
                                             "value_coef")
+    DISTRIBUTED: ClassVar[bool] = True
 
     def check(self):
         super().check()

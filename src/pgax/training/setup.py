@@ -89,6 +89,30 @@ def make_runner(env, config):
     return CompiledRunner(make_agent(config, spec, shape), environment, env_params), parsed.name
 
 
+def distributed_runner(env, config, schedule, *, seeds, seed, sweep, eval_episodes, greedy_eval,
+                       initial_params, reference_params, actors, address):
+    """Ray actors and a learner (pgax.runners.distributed), after the checks of its options."""
+    if not type(config).DISTRIBUTED:
+        from pgax.agents import algorithms
+
+        able = [a.name for a in algorithms().values() if a.config.DISTRIBUTED]
+        raise ConfigError(f"actors= runs an algorithm's actors and learner on Ray; {config.name} "
+                          f"has none; use one of {', '.join(able)}.")
+    actors = 2 if actors is None else actors
+    check_counts(actors=actors)
+    if seeds != 1 or sweep or initial_params is not None or reference_params is not None:
+        raise ConfigError("with actors, a run is one learner: seeds must be 1, and sweep, "
+                          "initial_params and reference_params are not taken.")
+    if env_ids.parse(env).on_host:
+        raise ConfigError(f"{env!r} is stepped on the host; actors step JAX environments (a "
+                          "pgax or gymnax id) in this version.")
+    from pgax.runners.distributed import DistributedTraining, require_ray
+
+    require_ray()
+    return DistributedTraining(env, config, env_ids.parse(env).name, schedule, seed,
+                               eval_episodes, greedy_eval, actors, address)
+
+
 def host_env_name(env) -> str:
     """The environment as a checkpoint's identity names it: the id, or the factory's module
     and qualified name (a lambda is '<lambda>', so two lambdas are not told apart)."""
@@ -102,9 +126,17 @@ def host_env_name(env) -> str:
 
 def training_runner(env, config, schedule, *, seeds: int, seed: int, sweep: dict,
                     eval_episodes: int, greedy_eval: bool, initial_params=None,
-                    reference_params=None, vectorization: str = "serial"):
+                    reference_params=None, vectorization: str = "serial", actors=None,
+                    address=None):
     """The runner for `env`: compiled for pgax and gymnax ids and (env, params) pairs, host
-    for Gymnasium and envpool ids and environment factories (pgax.env_ids.parse)."""
+    for Gymnasium and envpool ids and environment factories (pgax.env_ids.parse); with
+    `actors`, the distributed runner (Ray actors and a learner, algorithms that have one)."""
+    if actors is not None or address is not None:
+        return distributed_runner(env, config, schedule, seeds=seeds, seed=seed, sweep=sweep,
+                                  eval_episodes=eval_episodes, greedy_eval=greedy_eval,
+                                  initial_params=initial_params,
+                                  reference_params=reference_params, actors=actors,
+                                  address=address)
     if not env_ids.parse(env).on_host:
         from pgax.runners.compiled import CompiledTraining
 

@@ -1,0 +1,100 @@
+"""IMPALA on Ray: actors and a learner, always on 127.0.0.1.
+
+Ray takes the machine's interface address even when told 127.0.0.1 (ray-project/ray#26293),
+so every test here runs its Ray work in a child process inside a fresh network namespace
+whose only interface is loopback (`unshare -n`); where no namespace can be made the tests
+are skipped with that reason, never run on the interface address.
+"""
+
+import json
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+pytest.importorskip("ray")
+
+
+def _loopback_only(script: str, timeout: float = 600):
+    """Run `script` with this Python in a network namespace that has only loopback."""
+    if shutil.which("unshare") is None:
+        pytest.skip("no network namespace: util-linux's unshare is missing, and Ray must only "
+                    "use 127.0.0.1")
+    probe = subprocess.run(["unshare", "-n", "true"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"no network namespace could be made ({probe.stderr.decode().strip()}); "
+                    "Ray must only use 127.0.0.1")
+    command = ["unshare", "-n", "sh", "-c",
+               'ip link set lo up 2>/dev/null || ifconfig lo up; exec "$@"', "loopback-only",
+               sys.executable, "-c", textwrap.dedent(script)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=timeout)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.learning
+def test_impala_actors_on_ray_learn_cartpole_and_log_their_lag(tmp_path):
+    found = _loopback_only(f"""
+        import json
+        import numpy as np
+        import pgax
+        pgax.configure_process(compilation_cache=False)
+        run = pgax.train("impala", "CartPole-v1", 150_000, actors=2, evals=3, progress=False,
+                         checkpoint={str(tmp_path)!r})
+        run.save({str(tmp_path)!r})
+        import ray
+        print(json.dumps({{"returns": run.eval_return_per_seed, "runner": run.runner,
+                           "lag": float(np.mean(run.metrics["policy_lag"])),
+                           "lost": float(run.metrics["lost_trajectories"][-1, 0]),
+                           "ray_left_running": ray.is_initialized()}}))
+    """)
+    assert found["runner"] == "distributed" and not found["ray_left_running"]
+    assert found["returns"][0] > 150  # a random policy: about 22
+    # Two actors, one learner: while one trajectory is learned from, the other actor's
+    # was produced by the parameters of one update before.
+    assert 0.5 <= found["lag"] <= 2.0 and found["lost"] == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["runner"] == "distributed"
+    assert (tmp_path / "checkpoint.safetensors").is_file()
+
+
+def test_an_actor_killed_mid_run_is_restarted_and_the_run_finishes():
+    found = _loopback_only("""
+        import json, os, signal
+        import pgax
+        from pgax.training import Callback
+        pgax.configure_process(compilation_cache=False)
+
+        class KillAnActor(Callback):
+            pids = []
+
+            def on_evaluation(self, event):
+                if event.index in (0, 2):
+                    self.pids.append(event.trainer.runner.actor_pids())
+                if event.index == 0:
+                    os.kill(self.pids[0][0], signal.SIGKILL)
+
+        killer = KillAnActor()
+        run = pgax.train("impala", "CartPole-v1", 4 * 4 * 16 * 32, actors=2, evals=4,
+                         progress=False, callbacks=[killer])
+        print(json.dumps({"steps": int(run.eval_steps[-1]), "pids": killer.pids,
+                          "lost": float(run.metrics["lost_trajectories"][-1, 0])}))
+    """)
+    assert found["steps"] == 4 * 4 * 16 * 32  # every chunk trained and evaluated
+    before, after = found["pids"]
+    assert after[0] != before[0] and after[1] == before[1]  # Ray restarted the killed one
+    # A trajectory the killed actor was computing is lost and counted; one it had finished
+    # before the kill still arrives (Ray keeps small results with the learner).
+    assert found["lost"] in (0.0, 1.0)
+
+
+def test_without_actors_support_or_with_a_host_env_the_refusal_is_one_sentence():
+    from pgax import train
+    from pgax.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="ppo has none; use one of impala"):
+        train("ppo", "CartPole-v1", 4096, actors=2, progress=False)
+    with pytest.raises(ConfigError, match="seeds must be 1"):
+        train("impala", "CartPole-v1", 4096, actors=2, seeds=2, progress=False)
