@@ -83,3 +83,24 @@ def test_no_module_of_pgax_is_part_of_an_import_cycle():
 def test_the_cycle_finder_finds_a_cycle():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
+
+
+LAYERS = [  # each may import only those listed after it (and anything outside pgax)
+    ("pgax.cli", "pgax.experiments"), ("pgax.api",), ("pgax.training", "pgax.presets"),
+    ("pgax.runners",), ("pgax.agents",),
+]
+
+
+def test_the_arrows_point_down_between_cli_api_training_runners_and_agents():
+    modules = _modules()
+    graph = {name: _imports(path, modules) for name, path in modules.items()}
+
+    def layer(name):
+        for index, prefixes in enumerate(LAYERS):
+            if any(name == p or name.startswith(p + ".") for p in prefixes):
+                return index
+        return len(LAYERS)  # nets, envs, core, mdp, io, ...: below all of these
+
+    upward = sorted((name, target) for name, targets in graph.items() for target in targets
+                    if layer(target) < layer(name))
+    assert not upward, upward

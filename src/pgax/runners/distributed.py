@@ -50,7 +50,7 @@ class RolloutActor:
     """One actor: its own environments, stepped by the compiled runner's rollout."""
 
     def __init__(self, env, config, seed: int):
-        from pgax.training.setup import make_runner
+        from pgax.runners.build import make_runner
 
         self.runner, _ = make_runner(env, config)
         self.state = self.runner.init(jax.random.PRNGKey(seed), 1)
@@ -76,7 +76,7 @@ class DistributedTraining:
                  greedy_eval: bool, actors: int, address: str | None = None):
         ray = require_ray()
         started = time.perf_counter()
-        from pgax.training.setup import make_runner
+        from pgax.runners.build import make_runner
 
         self.own_ray = not ray.is_initialized()
         if self.own_ray:  # before this process's JAX work, which the raylet need not inherit
@@ -183,7 +183,7 @@ class DistributedTraining:
         return jax.tree.map(lambda x: np.asarray(x)[None], jax.device_get(self.state.agent))
 
     def final_state(self):
-        from pgax.training.results import FinalStates
+        from pgax.runners.protocol import FinalStates
 
         return FinalStates(jax.tree.map(lambda x: jnp.asarray(x)[None], self.state.agent))
 

@@ -129,7 +129,7 @@ class HostTraining:
                             *[jax.device_get(s.agent) for s in self.states])
 
     def final_state(self):
-        from pgax.training.results import FinalStates
+        from pgax.runners.protocol import FinalStates
 
         return FinalStates(jax.tree.map(lambda *x: jax.numpy.stack(x),
                                         *[s.agent for s in self.states]))

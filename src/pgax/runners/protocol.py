@@ -18,6 +18,7 @@ A runner holds the state of every run it trains (the runs of a seed × sweep gri
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Protocol
 
@@ -58,3 +59,11 @@ def episode_metrics(return_sum, episodes, length_sum, xp=np) -> dict:
         "episode_length": xp.where(episodes > 0, length_sum / xp.maximum(episodes, 1), xp.nan),
         "episodes": episodes,
     }
+
+
+@dataclasses.dataclass
+class FinalStates:
+    """The final agent states of a run's runs, stacked over runs (`Run.final_state` of a
+    runner whose whole state is not one pytree)."""
+
+    agent: object

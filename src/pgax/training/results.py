@@ -9,6 +9,7 @@ import jax
 import numpy as np
 
 from pgax.agents.base import ActorCriticAgent, AgentConfig
+from pgax.runners.protocol import FinalStates  # noqa: F401  (what Run.final_state holds)
 
 
 @dataclasses.dataclass
@@ -124,10 +125,3 @@ def write_metrics_csv(path, metrics: dict, steps_per_iteration: int) -> None:
     rows = [[(i + 1) * steps_per_iteration, r, *table[i][r]]
             for i in range(iterations) for r in range(runs)]
     write_csv(path, ["steps", "run", *names], rows)
-
-
-@dataclasses.dataclass
-class FinalStates:
-    """The final agent states of a run's runs, stacked over runs."""
-
-    agent: object

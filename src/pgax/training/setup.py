@@ -3,13 +3,12 @@ every runner makes before it builds an agent."""
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-import math
 
 from pgax import env_ids
 from pgax.agents import make_agent
 from pgax.errors import ConfigError
+from pgax.runners.build import check_agent_fits, make_runner, with_bounds
 
 
 def check_counts(**counts) -> None:
@@ -34,59 +33,6 @@ def check_sweep(sweep, config) -> dict[str, list[float]]:
         raise ConfigError("sweep lists have different lengths; give the same number of values "
                           "for every swept hyper-parameter (they are zipped, not crossed).")
     return {k: [float(v) for v in vs] for k, vs in sweep.items()}
-
-
-def with_bounds(config, spec):
-    """The action spec as the agent uses it: a Box squashed by tanh if the network says so."""
-    if config.network.action_bounds == "tanh" and not spec.discrete:
-        return dataclasses.replace(spec, bounds="tanh")
-    return spec
-
-
-def check_agent_fits(config, spec, shape, name: str, episode_limit) -> None:
-    """The checks every runner makes before building an agent for an environment."""
-    network, algo = config.network, config.name
-    if network.action_bounds == "tanh" and not spec.discrete:
-        if not all(math.isfinite(b) for b in spec.low + spec.high):
-            raise ConfigError(
-                f"action_bounds='tanh' maps actions into a bounded box; {name}'s action space "
-                f"has bounds {spec.low}..{spec.high}; use action_bounds='clip'.")
-    if network.torso != "mlp" and len(shape) != 3:
-        raise ConfigError(
-            f"torso is {network.torso!r}, which needs image observations [H, W, C]; {name} "
-            f"observes shape {shape}; use torso='mlp'.")
-    if spec.kind not in type(config).ACTIONS:
-        from pgax.agents import algorithms
-
-        kinds = {"discrete": "Discrete", "multi_discrete": "MultiDiscrete", "continuous": "Box"}
-        able = [a.name for a in algorithms().values() if spec.kind in a.config.ACTIONS]
-        raise ConfigError(
-            f"{algo} handles {', '.join(kinds[k] for k in type(config).ACTIONS)} action spaces; "
-            f"{name} has a {kinds[spec.kind]} action space. Use another environment, or one "
-            f"of {', '.join(able)}.")
-    if (type(config).EPISODIC and episode_limit is not None
-            and config.rollout_length < episode_limit):
-        raise ConfigError(
-            f"rollout_length is {config.rollout_length} with Monte-Carlo returns, but {name}'s "
-            f"episodes last up to {episode_limit} steps; set rollout_length >= {episode_limit} "
-            "so that every episode can end inside a rollout.")
-
-
-def make_runner(env, config):
-    """(CompiledRunner, env name) for a JAX environment: an id, or an (env, params) pair."""
-    from pgax import envs
-    from pgax.runners.compiled import CompiledRunner
-
-    parsed = env_ids.parse(env)
-    if parsed.on_host:
-        raise ConfigError(f"{env!r} is stepped on the host; a compiled runner needs a pgax or "
-                          "gymnax id, or an (env, params) pair.")
-    environment, env_params = envs.make(env) if isinstance(env, str) else env
-    spec = with_bounds(config, envs.action_spec(environment, env_params))
-    shape = envs.observation_shape(environment, env_params)
-    check_agent_fits(config, spec, shape, parsed.name,
-                     getattr(env_params, "max_steps_in_episode", None))
-    return CompiledRunner(make_agent(config, spec, shape), environment, env_params), parsed.name
 
 
 def distributed_runner(env, config, schedule, *, seeds, seed, sweep, eval_episodes, greedy_eval,
