@@ -79,11 +79,13 @@ class DistributedTraining:
         from pgax.runners.build import make_runner
 
         self.own_ray = not ray.is_initialized()
+        cores = os.cpu_count() or 2
         if self.own_ray:  # before this process's JAX work, which the raylet need not inherit
             ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                     configure_logging=False,
-                     **({} if address else {"num_cpus": max(2, min(actors + 1,
-                                                                    os.cpu_count() or 2))}))
+                     configure_logging=False, **({} if address else {"num_cpus": cores}))
+        # More actors than cores share them (an actor waits on the learner much of the time);
+        # one CPU each would leave the rest unscheduled for ever.
+        cpus_per_actor = 1.0 if address else min(1.0, max(cores - 1, 1) / actors)
 
         if config.normalize_observations or config.normalize_rewards:
             raise ConfigError("normalize_observations and normalize_rewards are not supported "
@@ -102,7 +104,7 @@ class DistributedTraining:
         self._update = jax.jit(self.agent.update)
         self._evaluate = jax.jit(lambda agent_state, k: self.runner.evaluate(
             agent_state, k, eval_episodes, greedy=greedy_eval))
-        remote = ray.remote(num_cpus=1, max_restarts=-1)(RolloutActor)
+        remote = ray.remote(num_cpus=cpus_per_actor, max_restarts=-1)(RolloutActor)
         self.actors = [remote.remote(env, config, seed * 1_000 + 1 + index)
                        for index in range(actors)]
         self.version = 0
@@ -114,10 +116,17 @@ class DistributedTraining:
     # ---- the protocol --------------------------------------------------------------------
 
     def compile(self) -> None:
-        """Start every actor on the first parameters (their compilation runs meanwhile)."""
+        """Start every actor on the first parameters and wait for their first trajectories:
+        starting an actor process, its JAX and its compiled rollout take seconds, which are
+        compilation, not training. The learner's update compiles on a ready batch too."""
+        began = time.perf_counter()
         params = self.ray.put(jax.device_get(self.state.agent.params))
         for actor in self.actors:
             self._ask(actor, params)
+        ready, _ = self.ray.wait(list(self.pending), num_returns=len(self.pending))
+        batch = self.ray.get(ready[0])[0]
+        self._update = self._update.lower(self.state.agent, batch, self.key).compile()
+        self.compile_seconds += time.perf_counter() - began
 
     def _next_batch(self):
         """The first trajectory to arrive. When an actor has died, the trajectory it owed is
