@@ -19,10 +19,10 @@ from typing import ClassVar, Literal
 
 from pgax.agents import terms
 from pgax.agents.base import (
+    GAE_SWEEPABLE,
     ActorCriticAgent,
     RecurrentAgentConfig,
-    check_advantage_fields,
-    check_entropy,
+    check_gae_and_entropy,
 )
 from pgax.agents.registry import register
 
@@ -45,13 +45,11 @@ class A2CConfig(RecurrentAgentConfig):
     entropy_coef: float = 0.0
     """weight c_H of the entropy bonus"""
 
-    SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
-                                            "entropy_coef", "value_coef")
+    SWEEPABLE: ClassVar[tuple[str, ...]] = GAE_SWEEPABLE
 
     def check(self):
         super().check()
-        check_advantage_fields(self)
-        check_entropy(self)
+        check_gae_and_entropy(self)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,9 +57,8 @@ class A2CAgent(ActorCriticAgent):
     config: A2CConfig
 
     def loss_terms(self, outputs, values, state, minibatch, params):
-        s, policy_loss, value_loss, entropies, total = terms.policy_gradient_terms(
-            self, outputs, values, state, minibatch, self.config.normalize_advantages)
-        return total, terms.metrics(s, policy_loss, value_loss, entropies, terms.kl(self, s))
+        return terms.policy_gradient_objective(self, outputs, values, state, minibatch,
+                                               self.config.normalize_advantages)
 
 
 register("a2c", A2CConfig, A2CAgent,

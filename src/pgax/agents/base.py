@@ -434,6 +434,10 @@ def auxiliary_losses(predictions, minibatch: Minibatch):
     return losses
 
 
+# What a sweep may vary in an algorithm with GAE advantages and an entropy bonus.
+GAE_SWEEPABLE = ("learning_rate", "gamma", "gae_lambda", "entropy_coef", "value_coef")
+
+
 def check_advantage_fields(config) -> None:
     """The checks of the fields that GAE-based configs share."""
     check_discount("gae_lambda", config.gae_lambda)
@@ -441,5 +445,11 @@ def check_advantage_fields(config) -> None:
 
 def check_entropy(config) -> None:
     check_non_negative("entropy_coef", config.entropy_coef)
+
+
+def check_gae_and_entropy(config) -> None:
+    """`check_advantage_fields` and `check_entropy`: the fields of GAE_SWEEPABLE's configs."""
+    check_advantage_fields(config)
+    check_entropy(config)
 
 

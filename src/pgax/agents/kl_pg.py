@@ -23,10 +23,10 @@ import jax.numpy as jnp
 from pgax._checks import check_choice
 from pgax.agents import terms
 from pgax.agents.base import (
+    GAE_SWEEPABLE,
     ActorCriticAgent,
     RecurrentAgentConfig,
-    check_advantage_fields,
-    check_entropy,
+    check_gae_and_entropy,
 )
 from pgax.agents.ppo_kl import adapt_kl_coefficient, check_kl_fields
 from pgax.agents.registry import register
@@ -55,13 +55,11 @@ class KLPGConfig(RecurrentAgentConfig):
     kl_reference: Literal["fixed", "old"] = "fixed"
     """the policy the KL is measured to: a fixed reference, or π_old of each update"""
 
-    SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
-                                            "entropy_coef", "value_coef")
+    SWEEPABLE: ClassVar[tuple[str, ...]] = GAE_SWEEPABLE
 
     def check(self):
         super().check()
-        check_advantage_fields(self)
-        check_entropy(self)
+        check_gae_and_entropy(self)
         check_kl_fields(self)
         check_choice("kl_reference", self.kl_reference, ("fixed", "old"))
 

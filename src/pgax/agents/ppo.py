@@ -25,10 +25,10 @@ import jax.numpy as jnp
 from pgax._checks import check_step_size
 from pgax.agents import terms
 from pgax.agents.base import (
+    GAE_SWEEPABLE,
     ActorCriticAgent,
     RecurrentAgentConfig,
-    check_advantage_fields,
-    check_entropy,
+    check_gae_and_entropy,
 )
 from pgax.agents.registry import register
 from pgax.core.losses import ppo_clip_loss
@@ -54,13 +54,11 @@ class PPOConfig(RecurrentAgentConfig):
     entropy_coef: float = 0.01
     """weight c_H of the entropy bonus"""
 
-    SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
-                                            "entropy_coef", "value_coef")
+    SWEEPABLE: ClassVar[tuple[str, ...]] = GAE_SWEEPABLE
 
     def check(self):
         super().check()
-        check_advantage_fields(self)
-        check_entropy(self)
+        check_gae_and_entropy(self)
         check_step_size("clip_eps", self.clip_eps, allow_none=True)
         check_step_size("value_clip_eps", self.value_clip_eps, allow_none=True)
 

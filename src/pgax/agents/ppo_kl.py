@@ -19,10 +19,10 @@ import jax.numpy as jnp
 from pgax._checks import check_step_size
 from pgax.agents import terms
 from pgax.agents.base import (
+    GAE_SWEEPABLE,
     ActorCriticAgent,
     RecurrentAgentConfig,
-    check_advantage_fields,
-    check_entropy,
+    check_gae_and_entropy,
 )
 from pgax.agents.registry import register
 from pgax.core.losses import adaptive_kl_coefficient
@@ -55,13 +55,11 @@ class PPOKLConfig(RecurrentAgentConfig):
     kl_target: float | None = 0.01
     """d_targ of the adaptive rule (None: β stays fixed)"""
 
-    SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
-                                            "entropy_coef", "value_coef")
+    SWEEPABLE: ClassVar[tuple[str, ...]] = GAE_SWEEPABLE
 
     def check(self):
         super().check()
-        check_advantage_fields(self)
-        check_entropy(self)
+        check_gae_and_entropy(self)
         check_step_size("value_clip_eps", self.value_clip_eps, allow_none=True)
         check_kl_fields(self)
 

@@ -54,9 +54,8 @@ class ReinforceAgent(ActorCriticAgent):
         return gae_advantages(self, state, batch, 1.0, complete_episodes=True)
 
     def loss_terms(self, outputs, values, state, minibatch, params):
-        s, policy_loss, value_loss, entropies, total = terms.policy_gradient_terms(
-            self, outputs, values, state, minibatch, self.config.normalize_advantages)
-        return total, terms.metrics(s, policy_loss, value_loss, entropies, terms.kl(self, s))
+        return terms.policy_gradient_objective(self, outputs, values, state, minibatch,
+                                               self.config.normalize_advantages)
 
 
 register("reinforce", ReinforceConfig, ReinforceAgent,

@@ -94,6 +94,15 @@ def metrics(s: Samples, policy_loss, value, sample_entropies, divergence) -> dic
     }
 
 
+def policy_gradient_objective(agent, outputs, values, state, minibatch,
+                              normalize_advantages) -> tuple:
+    """(L, metrics) of the score-function loss −mean(sg(A) ln π) with the value loss and
+    the entropy bonus: A2C's and REINFORCE's whole loss."""
+    s, policy_loss, value, sample_entropies, total = policy_gradient_terms(
+        agent, outputs, values, state, minibatch, normalize_advantages)
+    return total, metrics(s, policy_loss, value, sample_entropies, kl(agent, s))
+
+
 def policy_gradient_terms(agent, outputs, values, state, minibatch, normalize_advantages,
                           reference_outputs=None):
     """(samples, L_π, L_v, entropies, L) of the score-function loss −mean(sg(A) ln π)."""
