@@ -98,3 +98,40 @@ def test_without_actors_support_or_with_a_host_env_the_refusal_is_one_sentence()
         train("ppo", "CartPole-v1", 4096, actors=2, progress=False)
     with pytest.raises(ConfigError, match="seeds must be 1"):
         train("impala", "CartPole-v1", 4096, actors=2, seeds=2, progress=False)
+
+
+def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path):
+    found = _loopback_only(f"""
+        import json
+        import pgax
+        from pgax.training import Callback
+        pgax.configure_process(compilation_cache=False)
+
+        class Crash(Callback):  # the learner dies after its first checkpoint
+            def on_evaluation(self, event):
+                raise SystemExit("killed")
+
+        steps = 4 * 16 * 32
+        try:
+            pgax.train("impala", "CartPole-v1", steps, actors=2, evals=4, progress=False,
+                       checkpoint={str(tmp_path)!r}, callbacks=[Crash()])
+        except SystemExit:
+            pass
+        from pgax.io.checkpoint import load_training_state
+        _, history, saved = load_training_state({str(tmp_path)!r} + "/checkpoint.safetensors",
+                                                {{}}, {{}})
+        run = pgax.train("impala", "CartPole-v1", steps, actors=2, evals=4, progress=False,
+                         checkpoint={str(tmp_path)!r}, resume=True)
+        print(json.dumps({{"saved_chunks": saved["progress"]["chunks"],
+                           "version": saved["progress"]["runner"]["version"],
+                           "eval_steps": [int(s) for s in run.eval_steps],
+                           "updates": int(run.final_state.agent.updates[0]),
+                           "first_eval_saved": history["eval_returns"][0].tolist(),
+                           "first_eval_run": run.eval_returns[0].tolist()}}))
+    """)
+    # One chunk of one update was checkpointed before the learner died; the resumed learner
+    # kept that history and its update count, and trained the three chunks left.
+    assert found["saved_chunks"] == 1 and found["version"] == 1
+    assert found["eval_steps"] == [512, 1024, 1536, 2048]
+    assert found["first_eval_run"] == found["first_eval_saved"]
+    assert found["updates"] == 4
