@@ -1,7 +1,7 @@
 """IMPALA on Ray on this machine: steps/s against the number of actors, and the learner's own
 ceiling (trajectories per second it can consume when fed a ready batch).
 
-    ../shared/tools/loopback-only python benchmarks/distributed.py [--actors 1 2 4] [--json P]
+    unshare -n sh -c 'ip link set lo up; exec python benchmarks/distributed.py [--actors 1 2 4]'
 
 Run it inside a network namespace with only loopback (Ray must use 127.0.0.1 here). Each
 point is one `pgax.train("impala", "CartPole-v1", STEPS, actors=N)` in this process (Ray
@@ -65,7 +65,7 @@ def main() -> int:
     ceiling = learner_ceiling()
     print(json.dumps({"learner": ceiling}), flush=True)
     Path(args.json).write_text(json.dumps({
-        "command": "loopback-only python benchmarks/distributed.py "
+        "command": "unshare -n (loopback only) python benchmarks/distributed.py "
                    + " ".join(f"--actors {a}" for a in args.actors),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "machine": f"{os.cpu_count()} CPUs", "steps": args.steps, "points": points,

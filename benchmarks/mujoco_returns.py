@@ -8,7 +8,7 @@ Runs, for each task, exactly
 (the mujoco preset: CleanRL's ppo_continuous_action settings) unless --read-only, then prints
 the final greedy evaluation (10 episodes per seed after the last chunk): per seed, mean ± std
 over seeds, and the interquartile mean over all seeds' episodes, next to CleanRL's published
-PPO (3 seeds, v4) and the tuned SB3-zoo figures (REFERENCES.md).
+PPO (3 seeds, v4) and the tuned SB3-zoo figures (rl-baselines3-zoo's benchmark table).
 """
 
 from __future__ import annotations

@@ -27,6 +27,7 @@ Numeric hyper-parameters that may differ between vmapped runs (a sweep) live in 
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 from typing import ClassVar, Literal, NamedTuple
 
@@ -226,7 +227,7 @@ def explained_variance(values, targets):
 
 
 @dataclasses.dataclass(frozen=True)
-class ActorCriticAgent:
+class ActorCriticAgent(abc.ABC):
     """A deep actor-critic agent: the network it acts with, and the update skeleton.
 
     Subclasses write `loss_terms` and may override the hooks; nothing here branches on
@@ -345,9 +346,9 @@ class ActorCriticAgent:
         total = total + self.config.auxiliary_coef * sum(auxiliary.values())
         return total, dict(metrics, **{f"auxiliary_{k}_loss": v for k, v in auxiliary.items()})
 
+    @abc.abstractmethod
     def loss_terms(self, outputs, values, state: AgentState, minibatch: Minibatch, params):
         """The loss from the current head outputs and values [N, ...] (each algorithm's own)."""
-        raise NotImplementedError
 
     def learning_rate(self, state: AgentState):
         return sgd.learning_rate(state, self.config.anneal_lr)

@@ -151,7 +151,7 @@ class HostRunner:
         self.numpy_actor = NumpyPolicy.supports(agent)
         self._act = jax.jit(self._act_step)
         self._update = jax.jit(self._update_step)
-        self._compiled_update = None
+        self.compiled_update = None  # the update program; runners of one run's seeds share it
 
     @property
     def config(self):
@@ -295,13 +295,13 @@ class HostRunner:
 
     def compile(self, agent_state: AgentState, data: RolloutData, key) -> None:
         """Compile the update for rollouts shaped like `data`, without running it."""
-        if self._compiled_update is None:
-            self._compiled_update = self._update.lower(agent_state, data, key).compile()
+        if self.compiled_update is None:
+            self.compiled_update = self._update.lower(agent_state, data, key).compile()
 
     def update(self, agent_state: AgentState, data: RolloutData, key):
         """The agent's update on one rollout, jitted (compiled once, on the first call)."""
         self.compile(agent_state, data, key)
-        return self._compiled_update(agent_state, data, key)
+        return self.compiled_update(agent_state, data, key)
 
     # ---- evaluation ---------------------------------------------------------------------
 

@@ -32,7 +32,6 @@ class HostTraining:
         self.compile_seconds = 0.0
         self.untimed_seconds = 0.0  # evaluation: not training, so not in steps/s
         self.runners, self.states, self.eval_envs = [], [], []
-        self._compiled_update = None
         try:
             self._open(first_iteration=0)
             for run, runner in enumerate(self.runners):
@@ -59,12 +58,13 @@ class HostTraining:
         """Nothing ahead of time: the update compiles on the first rollout's shapes."""
 
     def _update(self, runner, state, data, key):
-        if self._compiled_update is None:
+        shared = next((r.compiled_update for r in self.runners if r.compiled_update), None)
+        if shared is None:  # the first update of the run compiles the one program
             began = time.perf_counter()
             runner.compile(state.agent, data, key)
             self.compile_seconds += time.perf_counter() - began
-            self._compiled_update = runner._compiled_update
-        runner._compiled_update = self._compiled_update  # one program for every run
+        else:
+            runner.compiled_update = shared
         return runner.update(state.agent, data, key)
 
     def train_and_evaluate(self, index: int, report=None):
