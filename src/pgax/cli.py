@@ -226,7 +226,8 @@ EXPERIMENT_NAMES = Literal[
 class Experiment:
     """Reproduce a figure of the lecture or the textbook: gradient-bandit (S&B Fig 2.5),
     short-corridor-reinforce (Fig 13.1), short-corridor-baseline (Fig 13.2), aliased-gridworld,
-    rock-paper-scissors, gradient-free (hill climbing and ES vs REINFORCE). Writes NAME.png,
+    rock-paper-scissors, gradient-free (hill climbing and ES vs REINFORCE), off-policy-lag (IMPALA
+    with lagging actors: V-trace, importance sampling, no correction). Writes NAME.png,
     curves.csv and summary.json to --out and prints a table."""
 
     name: tyro.conf.Positional[EXPERIMENT_NAMES]

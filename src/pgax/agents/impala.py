@@ -43,7 +43,7 @@ CORRECTIONS = ("vtrace", "is", "none")
 
 @dataclasses.dataclass(frozen=True)
 class IMPALAConfig(AgentConfig):
-    """IMPALA's learner on 16 envs × 32 steps, one RMSProp-free Adam step per batch."""
+    """IMPALA's learner on 16 envs × 32 steps, one Adam step per batch (annealed)."""
 
     num_envs: int = 16
     rollout_length: int = 32
