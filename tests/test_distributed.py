@@ -135,3 +135,41 @@ def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path):
     assert found["eval_steps"] == [512, 1024, 1536, 2048]
     assert found["first_eval_run"] == found["first_eval_saved"]
     assert found["updates"] == 4
+
+
+def test_a_learner_killed_by_sigkill_resumes_from_its_last_checkpoint(tmp_path):
+    found = _loopback_only(f"""
+        import json, os, pathlib, signal, subprocess, sys, time
+        from pgax.io.checkpoint import load_training_state
+
+        out = pathlib.Path({str(tmp_path)!r})
+        command = [os.path.join(os.path.dirname(sys.executable), "pgax"), "train", "impala",
+                   "--env", "CartPole-v1", "--actors", "2", "--steps", str(8 * 60 * 16 * 32),
+                   "--evals", "8", "--out", str(out), "--no-progress", "--no-tensorboard"]
+        learner = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.PIPE)
+        checkpoint = out / "checkpoint.safetensors"
+        while not checkpoint.exists():
+            assert learner.poll() is None, learner.stderr.read().decode()[-2000:]
+            time.sleep(0.02)
+        os.kill(learner.pid, signal.SIGKILL)  # the learner, mid-run
+        learner.wait()
+        _, history, saved = load_training_state(str(checkpoint), {{}}, {{}})
+        os.killpg(learner.pid, signal.SIGKILL)  # the Ray daemons it had started
+        resumed = subprocess.run(command + ["--resume"], capture_output=True, text=True)
+        assert resumed.returncode == 0, resumed.stderr[-3000:]
+        results = json.loads((out / "results.json").read_text())
+        _, final, _ = load_training_state(str(checkpoint), {{}}, {{}})
+        print(json.dumps({{"killed_at": learner.returncode,
+                           "saved_chunks": saved["progress"]["chunks"],
+                           "saved_first_eval": history["eval_returns"][0].tolist(),
+                           "first_eval": final["eval_returns"][0].tolist(),
+                           "eval_steps": [int(s) for s in final["eval_steps"]],
+                           "runner": results["runner"], "steps": results["steps"]}}))
+    """)
+    assert found["killed_at"] == -9
+    assert 1 <= found["saved_chunks"] < 8  # killed after a checkpoint, before the end
+    assert found["runner"] == "distributed" and found["steps"] == 8 * 60 * 16 * 32
+    assert found["eval_steps"] == [(i + 1) * 60 * 16 * 32 for i in range(8)]
+    # The evaluations before the kill are the checkpoint's, carried into the resumed run.
+    assert found["first_eval"] == found["saved_first_eval"]

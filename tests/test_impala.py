@@ -70,13 +70,13 @@ def test_the_behaviour_policy_acts_with_the_parameters_of_k_updates_before():
         seen.append(state.params)
         assert float(metrics["policy_lag"]) == 2
     # After n updates the actor uses θ_{n−2}: θ_2 after 4 updates (θ_0 while n < 2).
-    behaviour = agent.behaviour_params(state)
+    behaviour = agent.acting_params(state)
     for got, want in zip(jax.tree.leaves(behaviour), jax.tree.leaves(seen[2]), strict=True):
         np.testing.assert_array_equal(got, want)
     assert not np.array_equal(jax.tree.leaves(seen[2])[0], jax.tree.leaves(seen[4])[0])
     fresh = _agent(policy_lag=0)
     fresh_state = fresh.init(jax.random.PRNGKey(0), 10)
-    assert fresh.behaviour_params(fresh_state) is fresh_state.params
+    assert fresh.acting_params(fresh_state) is fresh_state.params
 
 
 def test_bad_impala_settings_name_the_field():

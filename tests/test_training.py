@@ -92,7 +92,7 @@ def test_a_field_an_algorithm_lacks_is_refused_naming_it_and_its_fields():
 
 def test_the_registry_is_the_one_list_the_cli_shows(capsys):
     assert list(agents.algorithms()) == ["ppo", "ppo_kl", "trpo", "kl_pg", "a2c", "reinforce",
-                                         "cacla", "impala"]
+                                         "cacla", "impala", "a3c"]
     assert pgax.cli.main(["train", "--help"]) == 0
     shown = capsys.readouterr().out
     for name, algorithm in agents.algorithms().items():

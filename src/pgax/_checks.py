@@ -19,6 +19,11 @@ def check_count(name: str, value) -> None:
         raise ConfigError(f"{name} is {value!r}; it must be an integer >= 1.")
 
 
+def check_count_or_zero(name: str, value) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        raise ConfigError(f"{name} is {value!r}; it must be an integer >= 0.")
+
+
 def check_step_size(name: str, value, allow_none: bool = False) -> None:
     """A finite number > 0 (a step size, a clip range, a norm bound), or None if allowed."""
     if value is None and allow_none:

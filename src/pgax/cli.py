@@ -60,8 +60,9 @@ class TrainOptions:
     """host environments: an in-process loop, Gymnasium's SyncVectorEnv, or AsyncVectorEnv"""
     steps: Steps = 300_000
     """environment steps per seed (3e5 and 300_000 are accepted)"""
-    seeds: int = 3
-    """independent runs: vmapped in one compiled program, or in turn on the host"""
+    seeds: int | None = None
+    """independent runs: vmapped in one compiled program, or in turn on the host (None: 3,
+    or 1 with --actors, whose run is one learner)"""
     seed: int = 0
     """seed of the first run's key; the same seed gives the same parameters"""
     out: Path | None = None
@@ -143,6 +144,15 @@ def _reference_params(path: Path):
     return jax.tree.map(lambda x: x[0], state.params)
 
 
+def seeds_of(options) -> int:
+    """--seeds, or its default: 3 runs, or 1 learner with --actors."""
+    if options.seeds is not None:
+        return options.seeds
+    distributed = getattr(options, "actors", None) is not None or getattr(options, "address",
+                                                                          None)
+    return 1 if distributed else 3
+
+
 def run_train(algo: str, options) -> dict:
     from rich.console import Console
     from rich.table import Table
@@ -156,7 +166,7 @@ def run_train(algo: str, options) -> dict:
         extra["reference_params"] = _reference_params(options.reference)
     if getattr(options, "actors", None) is not None or getattr(options, "address", None):
         extra.update(actors=options.actors, address=options.address)
-    run = train(algo, options.env, options.steps, options.seeds, seed=options.seed,
+    run = train(algo, options.env, options.steps, seeds_of(options), seed=options.seed,
                 evals=options.evals, eval_episodes=options.eval_episodes,
                 greedy_eval=options.greedy_eval, stop_at_return=options.stop_at_return,
                 config=options.config, vectorization=options.vectorization, checkpoint=out,
@@ -370,7 +380,7 @@ def choose_xla_cores(algo: str, options) -> int | None:
 
     if _xla.backend_running():  # pgax.cli.main called from Python: leave JAX as it is
         return None
-    one_program = env_ids.parse(options.env).on_host or options.seeds == 1
+    one_program = env_ids.parse(options.env).on_host or seeds_of(options) == 1
     cores = 1 if options.config.network.torso == "mlp" and one_program else None
     applied = process.configure(cores=cores)
     return applied["cores"] if applied["cores_from"] == "cores" else None

@@ -4,7 +4,7 @@
     agent = pgax.agents.make_agent(config, action_spec, observation_shape)
 
 `algorithms()` lists the registered names in order: ppo, ppo_kl, trpo, kl_pg, a2c, reinforce,
-cacla, impala, and any registered later (`register`). Shared machinery lives in `base` (config
+cacla, impala, a3c, and any registered later (`register`). Shared machinery lives in `base` (config
 fields, state, the update skeleton), `model` (what the network computes), `sgd` (minibatch
 epochs, the optimiser) and `terms` (the pieces of a loss).
 """
@@ -14,10 +14,11 @@ from __future__ import annotations
 # Importing an algorithm's module registers it: in this order, the order `algorithms()` and
 # the CLI list them.
 # isort: off
-from pgax.agents import ppo, ppo_kl, trpo, kl_pg, a2c, reinforce, cacla, impala  # noqa: F401
+from pgax.agents import ppo, ppo_kl, trpo, kl_pg, a2c, reinforce, cacla, impala, a3c  # noqa: F401
 # isort: on
 
 from pgax.agents.a2c import A2CAgent, A2CConfig
+from pgax.agents.a3c import A3CAgent, A3CConfig
 from pgax.agents.base import (
     ActorCriticAgent,
     AgentConfig,
@@ -48,7 +49,8 @@ from pgax.agents.reinforce import ReinforceAgent, ReinforceConfig
 from pgax.agents.trpo import TRPOAgent, TRPOConfig
 
 __all__ = [
-    "A2CAgent", "A2CConfig", "ActorCriticAgent", "AgentConfig", "AgentState", "Algorithm",
+    "A2CAgent", "A2CConfig", "A3CAgent", "A3CConfig", "ActorCriticAgent", "AgentConfig",
+    "AgentState", "Algorithm",
     "Batch", "CACLAAgent", "CACLAConfig", "IMPALAAgent", "IMPALAConfig", "KLPGAgent",
     "KLPGConfig", "Minibatch", "PPOAgent",
     "PPOConfig", "PPOKLAgent", "PPOKLConfig", "ReinforceAgent", "ReinforceConfig", "TRPOAgent",

@@ -88,7 +88,9 @@ class AgentConfig:
     RECURRENT: ClassVar[bool] = False  # whether the algorithm accepts a recurrent core
     EPISODIC: ClassVar[bool] = False  # whether each rollout must hold whole episodes
     ACTIONS: ClassVar[tuple[str, ...]] = ("discrete", "multi_discrete", "continuous")
-    DISTRIBUTED: ClassVar[bool] = False  # whether it has actors and a learner for Ray
+    # What its Ray actors send (pgax.runners.distributed): "trajectories" to a learner
+    # (IMPALA), "gradients" to a parameter server (A3C); None: it has no distributed form.
+    DISTRIBUTED: ClassVar[str | None] = None
 
     def __post_init__(self):
         if isinstance(self.network, dict):
@@ -356,6 +358,23 @@ class ActorCriticAgent(abc.ABC):
     def gradient_step(self, state: AgentState, minibatch):
         return sgd.gradient_step(self.loss, state, minibatch, self.config)
 
+    def learning_batch(self, state: AgentState, batch: Batch):
+        """(state, what the gradient steps read, value targets G_t) of one rollout: steps 1–2
+        of the update. The samples are flat [T·B, ...], or for a recurrent agent the rollout
+        [T, B, ...] with its starts and initial carry."""
+        advantages, targets, weights = self.advantages(state, batch)
+        advantages, state = self.shape_advantages(state, advantages)
+        whole = Minibatch(batch.observations, batch.actions, batch.log_probs, batch.values,
+                          advantages, targets, weights, batch.policy_outputs)
+        if self.config.network.auxiliary:
+            whole = whole._replace(rewards=batch.rewards,
+                                   next_observations=batch.next_observations)
+        if self.recurrent:
+            return state, whole._replace(starts=batch.starts,
+                                         initial_carry=batch.initial_carry), targets
+        size = batch.rewards.size
+        return state, jax.tree.map(lambda x: x.reshape((size, *x.shape[2:])), whole), targets
+
     def update(self, state: AgentState, batch: Batch, key, unroll: bool = False):
         """`epochs` × `minibatches` gradient steps on one rollout; returns (state, metrics).
 
@@ -365,21 +384,12 @@ class ActorCriticAgent(abc.ABC):
         convolution's gradient inside a while loop about 15× slower than outside one (a
         Nature CNN's gradient on 256 frames: 8.9 s in a scan, 0.6 s alone, 0.34 s unrolled).
         """
-        advantages, targets, weights = self.advantages(state, batch)
-        advantages, state = self.shape_advantages(state, advantages)
-        whole = Minibatch(batch.observations, batch.actions, batch.log_probs, batch.values,
-                          advantages, targets, weights, batch.policy_outputs)
-        if self.config.network.auxiliary:
-            whole = whole._replace(rewards=batch.rewards,
-                                   next_observations=batch.next_observations)
+        state, whole, targets = self.learning_batch(state, batch)
         extra = {}
         if self.recurrent:
-            whole = whole._replace(starts=batch.starts, initial_carry=batch.initial_carry)
             state, metrics = sgd.sequence_epochs(self.gradient_step, state, whole,
                                                  batch.carries, key, self.config, unroll)
         else:
-            size = batch.rewards.size
-            whole = jax.tree.map(lambda x: x.reshape((size, *x.shape[2:])), whole)
             state, extra = self.before_epochs(state, whole)
             state, metrics = sgd.flat_epochs(self.gradient_step, state, whole, key,
                                              self.config, unroll)
@@ -442,6 +452,13 @@ GAE_SWEEPABLE = ("learning_rate", "gamma", "gae_lambda", "entropy_coef", "value_
 def check_advantage_fields(config) -> None:
     """The checks of the fields that GAE-based configs share."""
     check_discount("gae_lambda", config.gae_lambda)
+
+
+def check_one_step_per_batch(config, reason: str) -> None:
+    """epochs = minibatches = 1, or a ConfigError giving `reason`."""
+    if config.epochs != 1 or config.minibatches != 1:
+        raise ConfigError(f"epochs × minibatches is {config.epochs} × {config.minibatches}; "
+                          f"{reason}, so both must be 1.")
 
 
 def check_entropy(config) -> None:

@@ -25,14 +25,20 @@ off-policy problem of asynchronous actors exactly and repeatably, without a clus
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar, Literal, NamedTuple
+from typing import ClassVar, Literal
 
 import jax
 import jax.numpy as jnp
 
-from pgax._checks import check_choice, check_step_size
+from pgax._checks import check_choice, check_count_or_zero, check_step_size
 from pgax.agents import terms
-from pgax.agents.base import ActorCriticAgent, AgentConfig, check_entropy
+from pgax.agents.base import (
+    ActorCriticAgent,
+    AgentConfig,
+    check_entropy,
+    check_one_step_per_batch,
+)
+from pgax.agents.lag import LaggedActing
 from pgax.agents.registry import register
 from pgax.core.losses import policy_gradient_loss
 from pgax.core.off_policy import importance_ratios, importance_sampled_n_step_returns, vtrace
@@ -68,7 +74,7 @@ class IMPALAConfig(AgentConfig):
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "entropy_coef",
                                             "value_coef")
-    DISTRIBUTED: ClassVar[bool] = True
+    DISTRIBUTED: ClassVar[str | None] = "trajectories"
 
     def check(self):
         super().check()
@@ -78,43 +84,16 @@ class IMPALAConfig(AgentConfig):
         check_step_size("clip_c", self.clip_c)
         if not 0.0 <= self.vtrace_lambda <= 1.0:
             raise ConfigError(f"vtrace_lambda is {self.vtrace_lambda!r}; it must be in [0, 1].")
-        if isinstance(self.policy_lag, bool) or not isinstance(self.policy_lag, int) \
-                or self.policy_lag < 0:
-            raise ConfigError(f"policy_lag is {self.policy_lag!r}; it must be an integer >= 0.")
-        if self.epochs != 1 or self.minibatches != 1:
-            raise ConfigError(
-                f"epochs × minibatches is {self.epochs} × {self.minibatches}; IMPALA's learner "
-                "takes one step per batch (its returns use the parameters of that step).")
-
-
-class LaggedParams(NamedTuple):
-    """The last k parameter sets, oldest at `oldest`: what the behaviour policy acts with."""
-
-    history: object  # the parameter pytree with a leading axis of k
-    oldest: jax.Array
+        check_count_or_zero("policy_lag", self.policy_lag)
+        check_one_step_per_batch(self, "IMPALA's learner takes one step per batch (its "
+                                 "returns use the parameters of that step)")
 
 
 @dataclasses.dataclass(frozen=True)
-class IMPALAAgent(ActorCriticAgent):
+class IMPALAAgent(LaggedActing, ActorCriticAgent):
     config: IMPALAConfig
 
-    def init_own(self, params):
-        lag = self.config.policy_lag
-        if lag == 0:
-            return ()
-        history = jax.tree.map(lambda x: jnp.broadcast_to(x, (lag, *x.shape)), params)
-        return LaggedParams(history, jnp.zeros((), jnp.int32))
-
-    def behaviour_params(self, state):
-        """The parameters the behaviour policy acts with: k updates old, or the learner's."""
-        if self.config.policy_lag == 0:
-            return state.params
-        return jax.tree.map(lambda h: h[state.own.oldest], state.own.history)
-
-    def act_step(self, state, carry, observations, starts, noise):
-        carry, (outputs, values) = self.step_outputs(self.behaviour_params(state), carry,
-                                                     observations, starts)
-        return carry, self.sample_actions(outputs, values, noise)
+    LAG_FIELD = "policy_lag"  # the behaviour policy acts with θ_{n−k}
 
     def advantages(self, state, batch):
         """(advantages, value targets, weights) of the rollout under the learner's π and V."""
@@ -162,13 +141,8 @@ class IMPALAAgent(ActorCriticAgent):
         place of the oldest, so that the next rollout acts with θ_{n+1−k}."""
         before = state.params
         state, metrics = super().update(state, batch, key, unroll)
-        lag = self.config.policy_lag
-        metrics["policy_lag"] = jnp.asarray(float(lag))
-        if lag == 0:
-            return state, metrics
-        oldest = state.own.oldest
-        history = jax.tree.map(lambda h, p: h.at[oldest].set(p), state.own.history, before)
-        return state._replace(own=LaggedParams(history, (oldest + 1) % lag)), metrics
+        metrics["policy_lag"] = jnp.asarray(float(self.lag))
+        return self.remember(state, before), metrics
 
 register("impala", IMPALAConfig, IMPALAAgent,
          "IMPALA's learner: V-trace (or IS, or no) correction of lagging behaviour data "

@@ -44,7 +44,16 @@ def gradient_step(loss, state, minibatch, config):
     grads, metrics = jax.grad(loss, has_aux=True)(state.params, state, minibatch)
     # The optimiser works on one flat vector: a handful of XLA ops instead of a handful per
     # parameter array, which on a CPU is most of the cost of a small network's step.
-    flat_grads, _ = ravel_pytree(grads)
+    state, grad_norm = apply_gradient(state, ravel_pytree(grads)[0], config)
+    return state, dict(metrics, grad_norm=grad_norm)
+
+
+def apply_gradient(state, flat_grads, config):
+    """(state after θ ← θ − α·d(clip(g)), ‖g‖) for a flat gradient g of the loss: global norm
+    clipping to `max_grad_norm`, then the optimiser's direction d and the step size α.
+
+    The gradient need not have been taken at `state.params`: A3C's parameter server applies
+    gradients that workers took at older copies (Mnih et al. 2016, Algorithm S3)."""
     flat_params, unravel = ravel_pytree(state.params)
     grad_norm = jnp.sqrt(jnp.sum(flat_grads**2))
     if config.max_grad_norm is not None:
@@ -52,9 +61,8 @@ def gradient_step(loss, state, minibatch, config):
     directions, opt_state = optimizer(config.optimizer).update(flat_grads, state.opt_state,
                                                                flat_params)
     params = unravel(flat_params - learning_rate(state, config.anneal_lr) * directions)
-    metrics = dict(metrics, grad_norm=grad_norm)
     state = state._replace(params=params, opt_state=opt_state, updates=state.updates + 1)
-    return state, metrics
+    return state, grad_norm
 
 
 def epoch_orders(key, epochs: int, size: int):

@@ -62,3 +62,27 @@ def make_runner(env, config):
     check_agent_fits(config, spec, shape, parsed.name,
                      getattr(env_params, "max_steps_in_episode", None))
     return CompiledRunner(make_agent(config, spec, shape), environment, env_params), parsed.name
+
+
+def host_runner_on(config, envs):
+    """A HostRunner for `config`'s agent on host environments `envs` (a HostVectorEnv)."""
+    from pgax.envs.host import action_spec_of
+    from pgax.runners.host import HostRunner
+
+    spec = with_bounds(config, action_spec_of(envs.action_space, envs.name))
+    check_agent_fits(config, spec, envs.observation_shape, envs.name, envs.max_episode_steps)
+    return HostRunner(make_agent(config, spec, envs.observation_shape), envs)
+
+
+def make_host_runner(env, config, count: int | None = None, seed: int = 0,
+                     vectorization: str = "serial"):
+    """A HostRunner on `count` (default `config.num_envs`) new host environments of `env`."""
+    from pgax.envs.host import make_host
+
+    envs = make_host(env, config.num_envs if count is None else count, seed=seed,
+                     vectorization=vectorization)
+    try:
+        return host_runner_on(config, envs)
+    except BaseException:
+        envs.close()
+        raise

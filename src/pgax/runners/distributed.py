@@ -1,19 +1,27 @@
-"""IMPALA on Ray: actors act, one learner learns (Espeholt et al. 2018, arXiv 1802.01561).
+"""IMPALA and A3C on Ray: actors act, one learner learns (Espeholt et al. 2018, arXiv
+1802.01561; Mnih et al. 2016, arXiv 1602.01783).
 
     run = pgax.train("impala", "CartPole-v1", 500_000, actors=4)    # an embedded local Ray
-    pgax train impala --env CartPole-v1 --actors 4 [--address auto|HOST:PORT]
+    pgax train a3c --env CartPole-v1 --actors 4 [--address auto|HOST:PORT]
 
-Each actor is a Ray actor process stepping its own batch of a JAX environment with the
-compiled runner's rollout (`num_envs` × `rollout_length` steps, one XLA program), acting with
-the parameters it last received, and returning the trajectory with its behaviour
-log-probabilities and the version of the parameters that produced it. The learner (this
-process) takes whichever trajectory arrives first (`ray.wait`), updates on it with IMPALA's
-V-trace learner (pgax.agents.impala, compiled), puts the new parameters in Ray's object store
-once and sends them with that actor's next request. The policy lag of each batch, learner
-updates between the parameters that acted and the ones that learn, is logged (`policy_lag`).
+Each actor is a Ray actor process with its own batch of environments: a JAX environment
+stepped by the compiled runner's rollout (`num_envs` × `rollout_length` steps, one XLA
+program), or Gymnasium/envpool environments stepped by the host runner. It acts with the
+parameters it last received and returns, with the version of the parameters that produced it,
+
+- for IMPALA (config.DISTRIBUTED == "trajectories"), the trajectory with its behaviour
+  log-probabilities; the learner (this process) updates on it with the V-trace learner
+  (pgax.agents.impala, compiled), and the lag of each batch, learner updates between the
+  parameters that acted and the ones that learn, is logged as `policy_lag`;
+- for A3C ("gradients"), the gradient of its n-step actor-critic loss at its copy of the
+  parameters (pgax.agents.a3c, compiled on the actor); this process is the parameter server,
+  applies each gradient as it arrives, and logs its staleness (`gradient_staleness`).
+
+The learner takes whichever result arrives first (`ray.wait`), puts the new parameters in
+Ray's object store once per update, and sends them with that actor's next request.
 
 An actor that dies (its process killed) is restarted by Ray (`max_restarts=-1`) with fresh
-environments; the trajectory it was computing is lost, counted in `lost_trajectories`, and its
+environments; the result it was computing is lost, counted in `lost_trajectories`, and its
 request is sent again. The trainer's checkpoints hold the learner's state; on resume the
 actors start fresh episodes.
 
@@ -30,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pgax import env_ids
 from pgax.errors import ConfigError
 from pgax.runners.protocol import episode_metrics
 
@@ -46,92 +55,176 @@ def require_ray():
     return ray
 
 
-class RolloutActor:
-    """One actor: its own environments, stepped by the compiled runner's rollout."""
+class CompiledSource:
+    """An actor's JAX environments, stepped by the compiled runner's rollout."""
 
     def __init__(self, env, config, seed: int):
         from pgax.runners.build import make_runner
 
-        self.runner, _ = make_runner(env, config)
-        self.state = self.runner.init(jax.random.PRNGKey(seed), 1)
-        self._rollout = jax.jit(self.runner.rollout)
+        runner, _ = make_runner(env, config)
+        self.agent = runner.agent
+        self.state = runner.init(jax.random.PRNGKey(seed), 1)
+        self._rollout = jax.jit(runner.rollout)
 
-    def rollout(self, params, version: int):
-        """(the rollout's Batch on the host, (return sum, episodes, length sum), version)."""
+    def collect(self, params):
+        """(agent state acting with `params`, its rollout's Batch, (return sum, episodes,
+        length sum) of the episodes that ended in it)."""
         state = self.state._replace(agent=self.state.agent._replace(params=params))
-        state, batch, tally = self._rollout(state)
-        self.state = state
-        return jax.device_get(batch), tuple(float(x) for x in jax.device_get(tally)), version
+        self.state, batch, tally = self._rollout(state)
+        return self.state.agent, batch, tuple(float(x) for x in jax.device_get(tally))
+
+    def close(self) -> None:
+        pass
+
+
+class HostSource:
+    """An actor's Gymnasium or envpool environments, stepped by the host runner."""
+
+    def __init__(self, env, config, seed: int):
+        from pgax.runners.build import make_host_runner
+
+        self.runner = make_host_runner(env, config, seed=seed)
+        self.agent = self.runner.agent
+        self.state = self.runner.init(jax.random.PRNGKey(seed), 1)
+        self._batch = jax.jit(self.runner.batch)
+
+    def collect(self, params):
+        self.state.agent = self.state.agent._replace(params=params)
+        data, finished = self.runner.rollout(self.state)
+        _, batch = self._batch(self.state.agent, data)
+        tally = (float(sum(r for _, r, _ in finished)), float(len(finished)),
+                 float(sum(n for _, _, n in finished)))
+        return self.state.agent, batch, tally
+
+    def close(self) -> None:
+        self.runner.envs.close()
+
+
+def experience_source(env, config, seed: int):
+    """Where an actor's experience comes from: compiled for JAX environments, else host."""
+    on_host = env_ids.parse(env).on_host
+    return (HostSource if on_host else CompiledSource)(env, config, seed)
+
+
+class RolloutActor:
+    """IMPALA's actor: trajectories of the behaviour policy, with their log-probabilities."""
+
+    def __init__(self, env, config, seed: int):
+        self.source = experience_source(env, config, seed)
+
+    def work(self, params, version: int):
+        """(the trajectory on the host, {}, episode tally, version of `params`)."""
+        _, batch, tally = self.source.collect(params)
+        return jax.device_get(batch), {}, tally, version
 
     def pid(self) -> int:
         return os.getpid()
 
 
+class GradientWorker(RolloutActor):
+    """A3C's worker: the gradient of its rollout's loss at its copy of the parameters."""
+
+    def __init__(self, env, config, seed: int):
+        super().__init__(env, config, seed)
+        self._gradient = jax.jit(self.source.agent.gradient)
+
+    def work(self, params, version: int):
+        """(flat gradient, the loss's metrics, episode tally, version of `params`)."""
+        agent_state, batch, tally = self.source.collect(params)
+        grads, metrics = jax.device_get(self._gradient(agent_state, batch))
+        return np.asarray(grads), {k: float(v) for k, v in metrics.items()}, tally, version
+
+
 class DistributedTraining:
-    """IMPALA's actors and learner on Ray, as the trainer drives them (runners.protocol)."""
+    """Ray actors and one learner, as the trainer drives them (runners.protocol)."""
 
     kind = "distributed"
 
-    def __init__(self, env, config, env_name: str, schedule, seed: int, eval_episodes: int,
-                 greedy_eval: bool, actors: int, address: str | None = None):
+    def __init__(self, env, config, schedule, seed: int, eval_episodes: int, greedy_eval: bool,
+                 actors: int, address: str | None = None):
         ray = require_ray()
         started = time.perf_counter()
-        from pgax.runners.build import make_runner
-
-        self.own_ray = not ray.is_initialized()
-        cores = os.cpu_count() or 2
-        if self.own_ray:  # before this process's JAX work, which the raylet need not inherit
-            ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                     configure_logging=False, **({} if address else {"num_cpus": cores}))
-        # More actors than cores share them (an actor waits on the learner much of the time);
-        # one CPU each would leave the rest unscheduled for ever.
-        cpus_per_actor = 1.0 if address else min(1.0, max(cores - 1, 1) / actors)
-
         if config.normalize_observations or config.normalize_rewards:
             raise ConfigError("normalize_observations and normalize_rewards are not supported "
                               "with actors: their statistics would live in each actor apart "
                               "from the learner's; set both to False.")
-        if getattr(config, "policy_lag", 0):
-            raise ConfigError("policy_lag simulates actors' lag in a compiled run; with actors "
-                              "the lag is real (and logged), so set policy_lag=0.")
-        self.ray, self.schedule, self.runs = ray, schedule, 1
-        self.env_name, self.greedy_eval = env_name, greedy_eval
-        self.runner, _ = make_runner(env, config)
-        self.agent = self.runner.agent
-        key = jax.random.PRNGKey(seed)
-        self.state = self.runner.init(key, schedule.iterations)
-        self.key = jax.random.fold_in(key, 1)
-        self._update = jax.jit(self.agent.update)
-        self._evaluate = jax.jit(lambda agent_state, k: self.runner.evaluate(
-            agent_state, k, eval_episodes, greedy=greedy_eval))
-        remote = ray.remote(num_cpus=cpus_per_actor, max_restarts=-1)(RolloutActor)
-        self.actors = [remote.remote(env, config, seed * 1_000 + 1 + index)
-                       for index in range(actors)]
+        for lag in ("policy_lag", "staleness"):
+            if getattr(config, lag, 0):
+                raise ConfigError(f"{lag} simulates asynchrony in a compiled run; with actors "
+                                  f"it is real (and logged), so set {lag}=0.")
+        self.ray, self.schedule, self.runs, self.greedy_eval = ray, schedule, 1, greedy_eval
+        self.sends = config.DISTRIBUTED
+        self.lag_name = "gradient_staleness" if self.sends == "gradients" else "policy_lag"
+        self.actors, self.pending, self.eval_envs = [], {}, None
+        self.own_ray = not ray.is_initialized()
+        cores = os.cpu_count() or 2
+        if self.own_ray:  # before this process's JAX threads start: Ray forks its daemons
+            ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                     configure_logging=False, **({} if address else {"num_cpus": cores}))
+        try:
+            self._open_learner(env, config, seed, eval_episodes)
+            key = jax.random.PRNGKey(seed)
+            self.agent_state = self.agent.init(jax.random.fold_in(key, 0), schedule.iterations)
+            self.key = jax.random.fold_in(key, 1)
+            # More actors than cores share them (an actor waits on the learner much of the
+            # time); one CPU each would leave the rest unscheduled for ever.
+            cpus_per_actor = 1.0 if address else min(1.0, max(cores - 1, 1) / actors)
+            worker = GradientWorker if self.sends == "gradients" else RolloutActor
+            remote = ray.remote(num_cpus=cpus_per_actor, max_restarts=-1)(worker)
+            self.actors = [remote.remote(env, config, seed * 1_000 + 1 + index)
+                           for index in range(actors)]
+        except BaseException:
+            self.close()
+            raise
         self.version = 0
         self.lost = 0
-        self.pending = {}
         self.compile_seconds = time.perf_counter() - started
         self.untimed_seconds = 0.0
+
+    def _open_learner(self, env, config, seed: int, eval_episodes: int) -> None:
+        """The learner's agent, its compiled step and its evaluation, on the same kind of
+        environment the actors step."""
+        if env_ids.parse(env).on_host:
+            from pgax.runners.build import make_host_runner
+
+            runner = make_host_runner(env, config, count=eval_episodes, seed=seed * 7_919 + 5)
+            self.eval_envs, self.env_name = runner.envs, runner.envs.name
+
+            def evaluate(agent_state, key):
+                rng = np.random.default_rng(np.asarray(key).ravel())
+                return runner.evaluate(agent_state, runner.envs, greedy=self.greedy_eval,
+                                       rng=rng)
+        else:
+            from pgax.runners.build import make_runner
+
+            runner, self.env_name = make_runner(env, config)
+            evaluate = jax.jit(lambda agent_state, key: runner.evaluate(
+                agent_state, key, eval_episodes, greedy=self.greedy_eval))
+        self.agent, self._evaluate = runner.agent, evaluate
+        if self.sends == "gradients":
+            self._learn = jax.jit(lambda state, payload, key: self.agent.apply(state, payload))
+        else:
+            self._learn = jax.jit(self.agent.update)
 
     # ---- the protocol --------------------------------------------------------------------
 
     def compile(self) -> None:
-        """Start every actor on the first parameters and wait for their first trajectories:
+        """Start every actor on the first parameters and wait for their first results:
         starting an actor process, its JAX and its compiled rollout take seconds, which are
-        compilation, not training. The learner's update compiles on a ready batch too."""
+        compilation, not training. The learner's step compiles on a ready result too."""
         began = time.perf_counter()
-        params = self.ray.put(jax.device_get(self.state.agent.params))
+        params = self.ray.put(jax.device_get(self.agent_state.params))
         for actor in self.actors:
             self._ask(actor, params)
         ready, _ = self.ray.wait(list(self.pending), num_returns=len(self.pending))
-        batch = self.ray.get(ready[0])[0]
-        self._update = self._update.lower(self.state.agent, batch, self.key).compile()
+        payload = self.ray.get(ready[0])[0]
+        self._learn = self._learn.lower(self.agent_state, payload, self.key).compile()
         self.compile_seconds += time.perf_counter() - began
 
-    def _next_batch(self):
-        """The first trajectory to arrive. When an actor has died, the trajectory it owed is
-        lost (counted once); the actor is probed until Ray has restarted it, then asked
-        again, while the other actors' trajectories go on arriving."""
+    def _next_result(self):
+        """The first result to arrive. When an actor has died, the result it owed is lost
+        (counted once); the actor is probed until Ray has restarted it, then asked again,
+        while the other actors' results go on arriving."""
         errors = (self.ray.exceptions.RayActorError, self.ray.exceptions.ActorDiedError,
                   self.ray.exceptions.ActorUnavailableError)
         while True:
@@ -140,32 +233,32 @@ class DistributedTraining:
             try:
                 result = self.ray.get(ready[0])
             except errors:
-                if kind == "rollout":
+                if kind == "work":
                     self.lost += 1
                 time.sleep(0.05 if kind == "probe" else 0.0)
                 self.pending[actor.pid.remote()] = (actor, "probe")
                 continue
-            if kind == "rollout":
+            if kind == "work":
                 return actor, result
             self._ask(actor)  # restarted: back to work with the current parameters
 
     def _ask(self, actor, params=None) -> None:
         if params is None:
-            params = self.ray.put(jax.device_get(self.state.agent.params))
-        self.pending[actor.rollout.remote(params, self.version)] = (actor, "rollout")
+            params = self.ray.put(jax.device_get(self.agent_state.params))
+        self.pending[actor.work.remote(params, self.version)] = (actor, "work")
 
     def train_and_evaluate(self, index: int, report=None):
         schedule = self.schedule
         rows = []
         for offset in range(schedule.chunk):
-            actor, (batch, tally, version) = self._next_batch()
+            actor, (payload, actor_metrics, tally, version) = self._next_result()
             update_key = jax.random.fold_in(self.key, index * schedule.chunk + offset)
-            agent_state, metrics = self._update(self.state.agent, batch, update_key)
-            self.state = self.state._replace(agent=agent_state)
+            self.agent_state, metrics = self._learn(self.agent_state, payload, update_key)
             self.version += 1
             self._ask(actor)
-            metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-            metrics["policy_lag"] = float(self.version - 1 - version)
+            metrics = dict(actor_metrics, **{k: float(v) for k, v in
+                                            jax.device_get(metrics).items()})
+            metrics[self.lag_name] = float(self.version - 1 - version)
             metrics["lost_trajectories"] = float(self.lost)
             metrics.update({k: float(v) for k, v in episode_metrics(
                 np.float64(tally[0]), np.float64(tally[1]), np.float64(tally[2])).items()})
@@ -174,27 +267,30 @@ class DistributedTraining:
                 report(index * schedule.steps_per_chunk
                        + (offset + 1) * schedule.steps_per_iteration)
         table = {name: np.asarray([[row[name]] for row in rows]) for name in rows[0]}
-        returns = self._evaluate(self.state.agent, jax.random.fold_in(self.key, 10**6 + index))
+        began = time.perf_counter()
+        returns = self._evaluate(self.agent_state, jax.random.fold_in(self.key, 10**6 + index))
+        if self.eval_envs is not None:  # host evaluation: not training, so not in steps/s
+            self.untimed_seconds += time.perf_counter() - began
         return table, np.asarray(returns)[None]
 
     def state_arrays(self) -> dict:
-        return {"agent": jax.device_get(self.state.agent), "key": np.asarray(self.key)}
+        return {"agent": jax.device_get(self.agent_state), "key": np.asarray(self.key)}
 
     def state_meta(self) -> dict:
         return {"version": self.version, "lost": self.lost}
 
     def load_state(self, arrays: dict, meta: dict, first_chunk: int) -> None:
-        self.state = self.state._replace(agent=jax.tree.map(jnp.asarray, arrays["agent"]))
+        self.agent_state = jax.tree.map(jnp.asarray, arrays["agent"])
         self.key = jnp.asarray(arrays["key"])
         self.version, self.lost = int(meta.get("version", 0)), int(meta.get("lost", 0))
 
     def agent_states(self):
-        return jax.tree.map(lambda x: np.asarray(x)[None], jax.device_get(self.state.agent))
+        return jax.tree.map(lambda x: np.asarray(x)[None], jax.device_get(self.agent_state))
 
     def final_state(self):
         from pgax.runners.protocol import FinalStates
 
-        return FinalStates(jax.tree.map(lambda x: jnp.asarray(x)[None], self.state.agent))
+        return FinalStates(jax.tree.map(lambda x: jnp.asarray(x)[None], self.agent_state))
 
     def actor_pids(self) -> list[int]:
         """Each actor's process id, waiting for any that Ray is restarting."""
@@ -212,5 +308,8 @@ class DistributedTraining:
         for actor in getattr(self, "actors", []):
             self.ray.kill(actor)
         self.actors, self.pending = [], {}
+        if getattr(self, "eval_envs", None) is not None:
+            self.eval_envs.close()
+            self.eval_envs = None
         if getattr(self, "own_ray", False) and self.ray.is_initialized():
             self.ray.shutdown()

@@ -6,9 +6,8 @@ from __future__ import annotations
 import functools
 
 from pgax import env_ids
-from pgax.agents import make_agent
 from pgax.errors import ConfigError
-from pgax.runners.build import check_agent_fits, make_runner, with_bounds
+from pgax.runners.build import host_runner_on, make_runner
 
 
 def check_counts(**counts) -> None:
@@ -49,14 +48,11 @@ def distributed_runner(env, config, schedule, *, seeds, seed, sweep, eval_episod
     if seeds != 1 or sweep or initial_params is not None or reference_params is not None:
         raise ConfigError("with actors, a run is one learner: seeds must be 1, and sweep, "
                           "initial_params and reference_params are not taken.")
-    if env_ids.parse(env).on_host:
-        raise ConfigError(f"{env!r} is stepped on the host; actors step JAX environments (a "
-                          "pgax or gymnax id) in this version.")
     from pgax.runners.distributed import DistributedTraining, require_ray
 
     require_ray()
-    return DistributedTraining(env, config, env_ids.parse(env).name, schedule, seed,
-                               eval_episodes, greedy_eval, actors, address)
+    return DistributedTraining(env, config, schedule, seed, eval_episodes, greedy_eval, actors,
+                               address)
 
 
 def host_env_name(env) -> str:
@@ -93,19 +89,12 @@ def training_runner(env, config, schedule, *, seeds: int, seed: int, sweep: dict
         raise ConfigError(
             "sweep, initial_params and reference_params need the compiled runner; "
             f"{env!r} is stepped on the host, one run at a time.")
-    from pgax.envs.host import action_spec_of, make_host
-    from pgax.runners.host import HostRunner
+    from pgax.envs.host import make_host
     from pgax.runners.host_training import HostTraining
 
     def env_factory(count, env_seed, vectorization):
         return make_host(env, config.num_envs if count is None else count, seed=env_seed,
                          vectorization=vectorization)
 
-    def runner_for(train_envs):
-        spec = with_bounds(config, action_spec_of(train_envs.action_space, train_envs.name))
-        shape = train_envs.observation_shape
-        check_agent_fits(config, spec, shape, train_envs.name, train_envs.max_episode_steps)
-        return HostRunner(make_agent(config, spec, shape), train_envs)
-
-    return HostTraining(runner_for, env_factory, schedule, seeds, seed, eval_episodes,
-                        greedy_eval, vectorization)
+    return HostTraining(functools.partial(host_runner_on, config), env_factory, schedule,
+                        seeds, seed, eval_episodes, greedy_eval, vectorization)
