@@ -110,3 +110,19 @@ def test_a3c_learns_cartpole_with_stale_gradients():
     run = pgax.train("a3c", "CartPole-v1", 300_000, seeds=2, evals=2, progress=False,
                      staleness=4)
     assert run.eval_return_mean > 200  # a random policy: about 22
+
+
+def test_without_ray_asking_for_actors_is_one_sentence_naming_the_extra(monkeypatch, capsys,
+                                                                       tmp_path):
+    import sys
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    with pytest.raises(ConfigError, match=r"needs Ray; install it with pip install "
+                                          r"'pgax\[distributed\]'"):
+        pgax.train("a3c", "CartPole-v1", 4096, actors=2, progress=False)
+    from pgax.cli import main
+
+    assert main(["train", "impala", "--actors", "2", "--steps", "4096"]) == 2
+    err = capsys.readouterr().err
+    assert "pgax[distributed]" in err and "Traceback" not in err

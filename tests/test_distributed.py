@@ -1,4 +1,4 @@
-"""IMPALA on Ray: actors and a learner, always on 127.0.0.1.
+"""IMPALA and A3C on Ray: actors and a learner, always on 127.0.0.1.
 
 Ray takes the machine's interface address even when told 127.0.0.1 (ray-project/ray#26293),
 so every test here runs its Ray work in a child process inside a fresh network namespace
@@ -77,12 +77,12 @@ def test_an_actor_killed_mid_run_is_restarted_and_the_run_finishes():
                     os.kill(self.pids[0][0], signal.SIGKILL)
 
         killer = KillAnActor()
-        run = pgax.train("impala", "CartPole-v1", 4 * 4 * 16 * 32, actors=2, evals=4,
+        run = pgax.train("impala", "CartPole-v1", 4 * 4 * 8 * 64, actors=2, evals=4,
                          progress=False, callbacks=[killer])
         print(json.dumps({"steps": int(run.eval_steps[-1]), "pids": killer.pids,
                           "lost": float(run.metrics["lost_trajectories"][-1, 0])}))
     """)
-    assert found["steps"] == 4 * 4 * 16 * 32  # every chunk trained and evaluated
+    assert found["steps"] == 4 * 4 * 8 * 64  # every chunk trained and evaluated
     before, after = found["pids"]
     assert after[0] != before[0] and after[1] == before[1]  # Ray restarted the killed one
     # A trajectory the killed actor was computing is lost and counted; one it had finished
@@ -90,14 +90,47 @@ def test_an_actor_killed_mid_run_is_restarted_and_the_run_finishes():
     assert found["lost"] in (0.0, 1.0)
 
 
-def test_without_actors_support_or_with_a_host_env_the_refusal_is_one_sentence():
+def test_without_a_distributed_form_or_with_several_seeds_the_refusal_is_one_sentence():
     from pgax import train
     from pgax.errors import ConfigError
 
-    with pytest.raises(ConfigError, match="ppo has none; use one of impala"):
+    with pytest.raises(ConfigError, match="ppo has none; use one of impala, a3c"):
         train("ppo", "CartPole-v1", 4096, actors=2, progress=False)
     with pytest.raises(ConfigError, match="seeds must be 1"):
         train("impala", "CartPole-v1", 4096, actors=2, seeds=2, progress=False)
+    with pytest.raises(ConfigError, match="staleness"):
+        train("a3c", "CartPole-v1", 4096, actors=2, staleness=2, progress=False)
+
+
+@pytest.mark.learning
+def test_a3c_workers_on_ray_learn_cartpole_and_log_their_gradients_staleness():
+    found = _loopback_only("""
+        import json
+        import numpy as np
+        import pgax
+        pgax.configure_process(compilation_cache=False)
+        run = pgax.train("a3c", "CartPole-v1", 300_000, actors=2, evals=3, progress=False)
+        print(json.dumps({"returns": run.eval_return_per_seed,
+                          "staleness": float(np.mean(run.metrics["gradient_staleness"])),
+                          "lost": float(run.metrics["lost_gradients"][-1, 0])}))
+    """)
+    assert found["returns"][0] > 100  # a random policy: about 22
+    # Two workers: while one gradient is applied, the other was taken one update before.
+    assert 0.5 <= found["staleness"] <= 2.0 and found["lost"] == 0
+
+
+@pytest.mark.learning
+def test_impala_with_gymnasium_actors_learns_cartpole():
+    found = _loopback_only("""
+        import json
+        import pgax
+        pgax.configure_process(compilation_cache=False)
+        run = pgax.train("impala", "gymnasium:CartPole-v1", 150_000, actors=2, evals=3,
+                         progress=False)
+        print(json.dumps({"returns": run.eval_return_per_seed, "env": run.env}))
+    """)
+    assert found["env"] == "gymnasium:CartPole-v1"
+    assert found["returns"][0] > 150  # a random policy: about 22
 
 
 def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path):
@@ -111,7 +144,7 @@ def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path):
             def on_evaluation(self, event):
                 raise SystemExit("killed")
 
-        steps = 4 * 16 * 32
+        steps = 4 * 8 * 64
         try:
             pgax.train("impala", "CartPole-v1", steps, actors=2, evals=4, progress=False,
                        checkpoint={str(tmp_path)!r}, callbacks=[Crash()])
@@ -144,7 +177,7 @@ def test_a_learner_killed_by_sigkill_resumes_from_its_last_checkpoint(tmp_path):
 
         out = pathlib.Path({str(tmp_path)!r})
         command = [os.path.join(os.path.dirname(sys.executable), "pgax"), "train", "impala",
-                   "--env", "CartPole-v1", "--actors", "2", "--steps", str(8 * 60 * 16 * 32),
+                   "--env", "CartPole-v1", "--actors", "2", "--steps", str(8 * 60 * 8 * 64),
                    "--evals", "8", "--out", str(out), "--no-progress", "--no-tensorboard"]
         learner = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL,
                                    stderr=subprocess.PIPE)
@@ -169,7 +202,7 @@ def test_a_learner_killed_by_sigkill_resumes_from_its_last_checkpoint(tmp_path):
     """)
     assert found["killed_at"] == -9
     assert 1 <= found["saved_chunks"] < 8  # killed after a checkpoint, before the end
-    assert found["runner"] == "distributed" and found["steps"] == 8 * 60 * 16 * 32
-    assert found["eval_steps"] == [(i + 1) * 60 * 16 * 32 for i in range(8)]
+    assert found["runner"] == "distributed" and found["steps"] == 8 * 60 * 8 * 64
+    assert found["eval_steps"] == [(i + 1) * 60 * 8 * 64 for i in range(8)]
     # The evaluations before the kill are the checkpoint's, carried into the resumed run.
     assert found["first_eval"] == found["saved_first_eval"]

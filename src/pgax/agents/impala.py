@@ -49,13 +49,15 @@ CORRECTIONS = ("vtrace", "is", "none")
 
 @dataclasses.dataclass(frozen=True)
 class IMPALAConfig(AgentConfig):
-    """IMPALA's learner on 16 envs × 32 steps, one Adam step per batch (annealed)."""
+    """IMPALA's learner on 8 envs × 64 steps, one Adam step per batch (6e-4, annealed)."""
 
-    num_envs: int = 16
-    rollout_length: int = 32
+    num_envs: int = 8
+    rollout_length: int = 64
     epochs: int = 1
     minibatches: int = 1
-    learning_rate: float = 1e-3
+    # 8 × 64 at 6e-4 reached ≥ 475 on CartPole-v1 in 1M steps in 31 of 32 compiled runs
+    # with policy lags 0–3 (16 × 32 at 1e-3: 13 of 16 with lags 0 and 1).
+    learning_rate: float = 6e-4
     anneal_lr: bool = True
     correction: Literal["vtrace", "is", "none"] = "vtrace"
     """how the returns correct for the behaviour policy: V-trace, per-decision importance

@@ -21,9 +21,9 @@ The learner takes whichever result arrives first (`ray.wait`), puts the new para
 Ray's object store once per update, and sends them with that actor's next request.
 
 An actor that dies (its process killed) is restarted by Ray (`max_restarts=-1`) with fresh
-environments; the result it was computing is lost, counted in `lost_trajectories`, and its
-request is sent again. The trainer's checkpoints hold the learner's state; on resume the
-actors start fresh episodes.
+environments; the result it was computing is lost, counted in `lost_trajectories` (A3C:
+`lost_gradients`), and its request is sent again. The trainer's checkpoints hold the
+learner's state; on resume the actors start fresh episodes.
 
 Observation and reward normalisation are refused here: their statistics would live in each
 actor apart from the learner's.
@@ -120,6 +120,12 @@ class RolloutActor:
     def pid(self) -> int:
         return os.getpid()
 
+    def node_id(self) -> str:
+        """The Ray node this actor runs on."""
+        import ray
+
+        return ray.get_runtime_context().get_node_id()
+
 
 class GradientWorker(RolloutActor):
     """A3C's worker: the gradient of its rollout's loss at its copy of the parameters."""
@@ -154,7 +160,9 @@ class DistributedTraining:
                                   f"it is real (and logged), so set {lag}=0.")
         self.ray, self.schedule, self.runs, self.greedy_eval = ray, schedule, 1, greedy_eval
         self.sends = config.DISTRIBUTED
-        self.lag_name = "gradient_staleness" if self.sends == "gradients" else "policy_lag"
+        gradients = self.sends == "gradients"
+        self.lag_name = "gradient_staleness" if gradients else "policy_lag"
+        self.lost_name = "lost_gradients" if gradients else "lost_trajectories"
         self.actors, self.pending, self.eval_envs = [], {}, None
         self.own_ray = not ray.is_initialized()
         cores = os.cpu_count() or 2
@@ -259,7 +267,7 @@ class DistributedTraining:
             metrics = dict(actor_metrics, **{k: float(v) for k, v in
                                             jax.device_get(metrics).items()})
             metrics[self.lag_name] = float(self.version - 1 - version)
-            metrics["lost_trajectories"] = float(self.lost)
+            metrics[self.lost_name] = float(self.lost)
             metrics.update({k: float(v) for k, v in episode_metrics(
                 np.float64(tally[0]), np.float64(tally[1]), np.float64(tally[2])).items()})
             rows.append(metrics)
@@ -303,6 +311,10 @@ class DistributedTraining:
                 except self.ray.exceptions.ActorUnavailableError:
                     time.sleep(0.1)
         return pids
+
+    def actor_nodes(self) -> list[str]:
+        """The Ray node each actor runs on."""
+        return self.ray.get([actor.node_id.remote() for actor in self.actors])
 
     def close(self) -> None:
         for actor in getattr(self, "actors", []):
