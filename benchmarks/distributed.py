@@ -136,10 +136,22 @@ def rllib_side_by_side(actors: int, steps: int) -> dict:
         raise SystemExit(f"rllib_impala.py failed:\n{done.stderr[-3000:]}")
     rllib = json.loads(done.stdout.strip().splitlines()[-1])
     rllib["wall_clock_s"] = time.perf_counter() - began
-    run = pgax.train("impala", "CartPole-v1", steps, actors=actors, evals=20, progress=False)
+    from pgax.training import Callback
+
+    first = {}
+
+    class FirstAt475(Callback):  # the training and wall seconds of the first eval ≥ 475
+        def on_evaluation(self, event):
+            if not first and event.mean_return >= 475:
+                first.update(train_s=event.trainer.train_seconds(), steps=int(event.steps),
+                             wall_s=time.perf_counter() - event.trainer.started)
+
+    run = pgax.train("impala", "CartPole-v1", steps, actors=actors, evals=20, progress=False,
+                     callbacks=[FirstAt475()])
     ours = {"library": "pgax", "actors": actors, "steps": int(run.eval_steps[-1]),
             "steps_per_second": run.steps_per_second, "train_s": run.train_s,
-            "wall_clock_s": run.wall_clock_s, "solved_at_s": run.solved_at_s,
+            "wall_clock_s": run.wall_clock_s, "solved_at_s": first.get("train_s"),
+            "solved_at_wall_s": first.get("wall_s"), "solved_at_steps": first.get("steps"),
             "final_eval_return": run.eval_return_mean}
     found = {"pgax": ours, "rllib": {k: v for k, v in rllib.items() if k != "curve"},
              "rllib_curve": rllib["curve"],
@@ -155,24 +167,37 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=300_000)
     parser.add_argument("--rllib", action="store_true", help="RLlib's IMPALA side by side")
     parser.add_argument("--rllib-actors", type=int, default=2)
+    parser.add_argument("--parts", nargs="*", default=["scaling", "two-nodes", "rllib"],
+                        choices=["scaling", "two-nodes", "rllib"],
+                        help="what to measure (results merge into --json)")
     parser.add_argument("--json", default=str(HERE / "results" / "distributed.json"))
     args = parser.parse_args()
     # As the CLI does for one learner: XLA on one core in this process (the actors are
     # processes of their own).
     pgax.configure_process(cores=1, compilation_cache=False)
-    found = {"command": "unshare -n (loopback only) python benchmarks/distributed.py "
-                        + ("--rllib" if args.rllib else ""),
-             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-             "machine": f"{os.cpu_count()} CPUs", "steps": args.steps, "scaling": [],
-             "rates": {}}
-    for algo in args.algos:
-        found["scaling"] += scaling(algo, args.actors, args.steps)
-        found["rates"][algo] = learner_and_actor_rates(algo)
-        print(json.dumps({algo: found["rates"][algo]}), flush=True)
-    found["two_nodes"] = two_nodes(args.steps)
-    if args.rllib:
+    path = Path(args.json)
+    found = json.loads(path.read_text()) if path.exists() else {}
+    found.update(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+                 machine=f"{os.cpu_count()} CPUs")
+    found.setdefault("commands", {})
+    command = ("unshare -n (loopback only) python benchmarks/distributed.py --parts "
+               + " ".join(args.parts) + (" --rllib" if args.rllib else ""))
+    if "scaling" in args.parts:
+        found.update(steps=args.steps, scaling=[], rates={})
+        for algo in args.algos:
+            found["scaling"] += scaling(algo, args.actors, args.steps)
+            found["rates"][algo] = learner_and_actor_rates(algo)
+            print(json.dumps({algo: found["rates"][algo]}), flush=True)
+        found["commands"]["scaling"] = command
+    if "two-nodes" in args.parts:
+        found["two_nodes"] = two_nodes(args.steps)
+        found["commands"]["two_nodes"] = command
+    if args.rllib and "rllib" in args.parts:
         found["rllib"] = rllib_side_by_side(args.rllib_actors, 1_000_000)
-    Path(args.json).write_text(json.dumps(found, indent=2) + "\n")
+        found["commands"]["rllib"] = command
+    for stale in ("command", "points", "learner"):  # the first version's layout
+        found.pop(stale, None)
+    path.write_text(json.dumps(found, indent=2) + "\n")
     return 0
 
 

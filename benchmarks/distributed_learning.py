@@ -26,7 +26,7 @@ CASES = {
     "impala-cartpole": ("impala", "CartPole-v1", 1_000_000, 475.0),
     "a3c-cartpole": ("a3c", "CartPole-v1", 1_000_000, 475.0),
     "impala-gymnasium-cartpole": ("impala", "gymnasium:CartPole-v1", 1_000_000, 475.0),
-    "impala-breakout-minatar": ("impala", "Breakout-MinAtar", 3_000_000, None),
+    "impala-breakout-minatar": ("impala", "Breakout-MinAtar", 2_000_000, None),
 }
 
 

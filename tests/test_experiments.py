@@ -130,6 +130,9 @@ def test_off_policy_lag_shows_importance_sampling_variance_growing_with_the_lag(
     # with the lag (measured at the default size: 68 → 299 at k = 64), V-trace's does not.
     assert by["is k=64"]["advantage_variance"] > 2 * by["is k=0"]["advantage_variance"]
     assert by["vtrace k=64"]["advantage_variance"] < by["is k=64"]["advantage_variance"]
+    # ... and so does the gradient estimate's (measured at the default size, tr Cov[ĝ] at
+    # k = 64: IS 3.5, none 2.3, V-trace 1.2, from 3.1 at k = 0).
+    assert by["vtrace k=64"]["gradient_variance"] < by["is k=64"]["gradient_variance"]
     assert by["vtrace k=0"]["final_return_mean"] > 100  # a random policy: about 22
     for name in ("off-policy-lag.png", "curves.csv", "summary.json"):
         assert (tmp_path / name).stat().st_size > 0

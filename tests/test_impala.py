@@ -92,3 +92,33 @@ def test_impala_learns_cartpole_with_lagging_actors():
     run = pgax.train("impala", "CartPole-v1", 200_000, seeds=2, evals=2, progress=False,
                      policy_lag=4)
     assert run.eval_return_mean > 200  # a random policy: about 22
+
+
+def test_the_policy_gradient_variance_is_that_of_the_environments_own_estimates():
+    from jax.flatten_util import ravel_pytree
+
+    from pgax.core.losses import policy_gradient_loss
+
+    agent = _agent(measure_gradient_variance=True)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    batch = _batch(agent, state, jax.random.PRNGKey(1), behaviour_shift=0.5)
+    got = agent.policy_gradient_variance(state, batch)
+
+    def env_gradient(b):  # environment b's rollout alone, its estimate of the gradient
+        alone = jax.tree.map(lambda x: x[:, b:b + 1], batch)
+        advantages, _, weights = agent.advantages(state, alone)
+
+        def loss(params):
+            outputs, _ = agent.policy_outputs(params, alone.observations.reshape(-1, 4))
+            log_pi = jax.nn.log_softmax(outputs)[jnp.arange(5), alone.actions.reshape(-1)]
+            return policy_gradient_loss(log_pi, advantages.reshape(-1), weights.reshape(-1))
+
+        return ravel_pytree(jax.grad(loss)(state.params))[0]
+
+    g = jnp.stack([env_gradient(0), env_gradient(1)])
+    want = jnp.sum(jnp.var(g, axis=0)) / 2  # = ‖g_0 − g_1‖² / 8 for two estimates
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    np.testing.assert_allclose(want, jnp.sum((g[0] - g[1]) ** 2) / 8, rtol=1e-5)
+    assert float(got) > 0
+    _, metrics = agent.update(state, batch, jax.random.PRNGKey(2))
+    np.testing.assert_allclose(metrics["policy_gradient_variance"], got, rtol=1e-5)

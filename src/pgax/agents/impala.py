@@ -29,6 +29,7 @@ from typing import ClassVar, Literal
 
 import jax
 import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
 
 from pgax._checks import check_choice, check_count_or_zero, check_step_size
 from pgax.agents import terms
@@ -73,6 +74,9 @@ class IMPALAConfig(AgentConfig):
     policy_lag: int = 0
     """act with the learner's parameters of this many updates before (compiled runs: the
     ablation of asynchronous actors' lag)"""
+    measure_gradient_variance: bool = False
+    """log `policy_gradient_variance`, the variance of the policy-gradient estimate from the
+    environments' separate estimates (one more backward pass per update)"""
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "entropy_coef",
                                             "value_coef")
@@ -138,11 +142,34 @@ class IMPALAAgent(LaggedActing, ActorCriticAgent):
         metrics["mean_ratio"] = jnp.mean(s.weights * s.ratio)
         return total, metrics
 
+    def policy_gradient_variance(self, state, batch):
+        """tr Cov[ĝ] of the policy-gradient estimate ĝ = mean_b g_b, estimated from the B
+        environments' own estimates g_b = ∇_θ mean_t(−w_t A_t ln π_θ(A_t|S_t)) on their T
+        steps, which are independent: (1/B) · mean_b ‖g_b − mean_b' g_b'‖² (unbiased with
+        B − 1 in place of B; this is the plug-in form)."""
+        _, whole, _ = self.learning_batch(state, batch)
+        steps, envs = batch.rewards.shape
+        per_env = jax.tree.map(
+            lambda x: jnp.swapaxes(x.reshape((steps, envs, *x.shape[1:])), 0, 1), whole)
+
+        def policy_loss(params, minibatch):
+            outputs, values = self.minibatch_outputs(params, minibatch)
+            s = terms.samples(self, outputs, values, minibatch, normalize_advantages=False)
+            return policy_gradient_loss(s.log_probs, s.advantages, s.weights)
+
+        grads = jax.vmap(lambda m: ravel_pytree(jax.grad(policy_loss)(state.params, m))[0])(
+            per_env)
+        return jnp.sum(jnp.var(grads, axis=0)) / envs
+
     def update(self, state, batch, key, unroll: bool = False):
         """The learner's step; the parameters it started from join the behaviour ring in
         place of the oldest, so that the next rollout acts with θ_{n+1−k}."""
         before = state.params
+        variance = (self.policy_gradient_variance(state, batch)
+                    if self.config.measure_gradient_variance else None)
         state, metrics = super().update(state, batch, key, unroll)
+        if variance is not None:
+            metrics["policy_gradient_variance"] = variance
         metrics["policy_lag"] = jnp.asarray(float(self.lag))
         return self.remember(state, before), metrics
 

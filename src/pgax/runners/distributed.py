@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -166,9 +167,15 @@ class DistributedTraining:
         self.actors, self.pending, self.eval_envs = [], {}, None
         self.own_ray = not ray.is_initialized()
         cores = os.cpu_count() or 2
-        if self.own_ray:  # before this process's JAX threads start: Ray forks its daemons
-            ray.init(address=address, include_dashboard=False, log_to_driver=False,
-                     configure_logging=False, **({} if address else {"num_cpus": cores}))
+        if self.own_ray:
+            with warnings.catch_warnings():
+                # Ray starts its daemons with subprocess (fork, then exec at once), which
+                # JAX's at-fork hook warns about when its threads are running; an exec'd
+                # child inherits none of them.
+                warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called",
+                                        category=RuntimeWarning)
+                ray.init(address=address, include_dashboard=False, log_to_driver=False,
+                         configure_logging=False, **({} if address else {"num_cpus": cores}))
         try:
             self._open_learner(env, config, seed, eval_episodes)
             key = jax.random.PRNGKey(seed)
