@@ -127,13 +127,14 @@ def test_impala_with_gymnasium_actors_learns_cartpole():
         pgax.configure_process(compilation_cache=False)
         run = pgax.train("impala", "gymnasium:CartPole-v1", 150_000, actors=2, evals=3,
                          progress=False)
-        print(json.dumps({"returns": run.eval_return_per_seed, "env": run.env}))
+        print(json.dumps({"returns": run.eval_return_per_seed, "runner": run.runner}))
     """)
-    assert found["env"] == "gymnasium:CartPole-v1"
+    assert found["runner"] == "distributed"
     assert found["returns"][0] > 150  # a random policy: about 22
 
 
-def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path):
+@pytest.mark.parametrize("algo, per_update", [("impala", 8 * 64), ("a3c", 16 * 8)])
+def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path, algo, per_update):
     found = _loopback_only(f"""
         import json
         import pgax
@@ -144,16 +145,16 @@ def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path):
             def on_evaluation(self, event):
                 raise SystemExit("killed")
 
-        steps = 4 * 8 * 64
+        steps = 4 * {per_update}
         try:
-            pgax.train("impala", "CartPole-v1", steps, actors=2, evals=4, progress=False,
+            pgax.train({algo!r}, "CartPole-v1", steps, actors=2, evals=4, progress=False,
                        checkpoint={str(tmp_path)!r}, callbacks=[Crash()])
         except SystemExit:
             pass
         from pgax.io.checkpoint import load_training_state
         _, history, saved = load_training_state({str(tmp_path)!r} + "/checkpoint.safetensors",
                                                 {{}}, {{}})
-        run = pgax.train("impala", "CartPole-v1", steps, actors=2, evals=4, progress=False,
+        run = pgax.train({algo!r}, "CartPole-v1", steps, actors=2, evals=4, progress=False,
                          checkpoint={str(tmp_path)!r}, resume=True)
         print(json.dumps({{"saved_chunks": saved["progress"]["chunks"],
                            "version": saved["progress"]["runner"]["version"],
@@ -165,7 +166,7 @@ def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path):
     # One chunk of one update was checkpointed before the learner died; the resumed learner
     # kept that history and its update count, and trained the three chunks left.
     assert found["saved_chunks"] == 1 and found["version"] == 1
-    assert found["eval_steps"] == [512, 1024, 1536, 2048]
+    assert found["eval_steps"] == [per_update * (i + 1) for i in range(4)]
     assert found["first_eval_run"] == found["first_eval_saved"]
     assert found["updates"] == 4
 

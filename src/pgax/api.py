@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pgax import presets
+from pgax import env_ids, presets
 from pgax.agents import make_config, with_overrides
 from pgax.errors import ConfigError
 from pgax.training import callbacks as cb
@@ -92,7 +92,7 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                              initial_params=initial_params, reference_params=reference_params,
                              vectorization=vectorization, actors=actors, address=address)
     identity = dict(runner=runner.kind, actors=actors, algo=algo,
-                    env=host_env_name(env) if runner.kind == "host" else runner.env_name,
+                    env=host_env_name(env) if env_ids.parse(env).on_host else runner.env_name,
                     steps=steps, evals=evals, seeds=seeds, seed=seed, sweep=sweep,
                     eval_episodes=eval_episodes, greedy_eval=greedy_eval,
                     iterations=plan.iterations, chunk=plan.chunk,

@@ -454,6 +454,11 @@ def parse_train(argv: list[str]):
     if algo not in algorithms():
         raise ConfigError(f"algorithm {algo!r} is not known; choose one of "
                           f"{', '.join(algorithms())}.")
+    distributed_flags = [a for a in rest if a.split("=")[0] in ("--actors", "--address")]
+    if distributed_flags and not algorithms()[algo].config.DISTRIBUTED:
+        able = [name for name, a in algorithms().items() if a.config.DISTRIBUTED]
+        raise ConfigError(f"{distributed_flags[0].split('=')[0]} runs an algorithm's actors "
+                          f"and learner on Ray; {algo} has none; use one of {', '.join(able)}.")
     command = train_command(algo)
     default = command(config=_preset_defaults(algo, rest))
     with validation_deferred():  # checked below, so that an error names its flag
