@@ -60,7 +60,8 @@ def test_impala_actors_on_ray_learn_cartpole_and_log_their_lag(tmp_path):
     assert (tmp_path / "checkpoint.safetensors").is_file()
 
 
-def test_an_actor_killed_mid_run_is_restarted_and_the_run_finishes():
+@pytest.mark.learning
+def test_an_actor_killed_mid_run_is_restarted_and_the_run_finishes_and_learns():
     found = _loopback_only("""
         import json, os, signal
         import pgax
@@ -77,12 +78,14 @@ def test_an_actor_killed_mid_run_is_restarted_and_the_run_finishes():
                     os.kill(self.pids[0][0], signal.SIGKILL)
 
         killer = KillAnActor()
-        run = pgax.train("impala", "CartPole-v1", 4 * 4 * 8 * 64, actors=2, evals=4,
+        run = pgax.train("impala", "CartPole-v1", 4 * 75 * 8 * 64, actors=2, evals=4,
                          progress=False, callbacks=[killer])
         print(json.dumps({"steps": int(run.eval_steps[-1]), "pids": killer.pids,
-                          "lost": float(run.metrics["lost_trajectories"][-1, 0])}))
+                          "lost": float(run.metrics["lost_trajectories"][-1, 0]),
+                          "returns": run.eval_return_per_seed}))
     """)
-    assert found["steps"] == 4 * 4 * 8 * 64  # every chunk trained and evaluated
+    assert found["steps"] == 4 * 75 * 8 * 64  # every chunk trained and evaluated
+    assert found["returns"][0] > 150  # and it learned (a random policy: about 22)
     before, after = found["pids"]
     assert after[0] != before[0] and after[1] == before[1]  # Ray restarted the killed one
     # A trajectory the killed actor was computing is lost and counted; one it had finished

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
 _SUBMODULES = ("agents", "api", "core", "env_ids", "envs", "experiments", "io", "learners", "mdp",
                "nets", "presets", "process", "runners", "training")
-_FROM_API = ("Run", "load_agent", "train")
+_FROM_API = ("Run", "evaluate", "load_agent", "train")
 
 try:
     __version__ = version("pgax")
@@ -41,8 +41,8 @@ except PackageNotFoundError:  # running from a source tree that was never instal
     __version__ = "0.0.0+unknown"
 
 __all__ = ["CheckpointError", "ConfigError", "Run", "TrainingError", "__version__", "agents",
-           "configure_process", "core", "env_ids", "envs", "errors", "learners", "load_agent",
-           "mdp", "nets", "process", "runners", "train"]
+           "configure_process", "core", "env_ids", "envs", "errors", "evaluate", "learners",
+           "load_agent", "mdp", "nets", "process", "runners", "train"]
 
 
 def __getattr__(name: str):

@@ -127,19 +127,24 @@ def make_runner(algo: str, env, config=None, **overrides):
     return setup.make_runner(env, config)
 
 
-def load_agent(directory):
-    """(agent, state) of the runs a `Run.save(directory)` wrote: the agent and its final
-    AgentState stacked over runs, normalisation statistics included.
+def load_agent(path):
+    """The agent a `Run.save(directory)` wrote, from the directory or its agent.safetensors: a
+    TrainedAgent, which unpacks as (agent, final AgentState stacked over runs, normalisation
+    statistics included) and acts.
 
-        agent, state = pgax.load_agent("runs/ppo-HalfCheetah-v5")
-        params_of_run_0 = jax.tree.map(lambda x: x[0], state.params)
+        trained = pgax.load_agent("runs/ppo-CartPole-v1")
+        action = trained.act(observation)                  # greedy, normalisation applied
+        agent, state = trained                             # the pieces
+        params_of_run_0 = trained.params(0)
     """
     from pgax.agents import config_from_dict, make_agent
     from pgax.errors import CheckpointError
     from pgax.io.checkpoint import load_agent_state, read_metadata
     from pgax.spaces import ActionSpec
+    from pgax.training.evaluation import TrainedAgent
 
-    path = Path(directory) / "agent.safetensors"
+    path = Path(path)
+    path = path / "agent.safetensors" if path.is_dir() else path
     saved = read_metadata(path)
     try:
         config = config_from_dict(saved["algo"], dict(saved["config"]))
@@ -147,9 +152,31 @@ def load_agent(directory):
                              for k, v in saved["action_spec"].items()})
         agent = make_agent(config, spec, tuple(saved["observation_shape"]))
         runs = int(saved["runs"])
+        if "env" not in saved:
+            raise KeyError("env")
     except (KeyError, TypeError, ValueError) as error:
         raise CheckpointError(f"{path} has no usable agent description ({error}); it was not "
                               "written by Run.save.") from error
     one = agent.init(jax.random.PRNGKey(0), 1)
     template = jax.tree.map(lambda x: jnp.broadcast_to(x, (runs, *jnp.shape(x))), one)
-    return agent, load_agent_state(path, template)
+    return TrainedAgent(agent, load_agent_state(path, template), dict(saved))
+
+
+def evaluate(agent, episodes: int = 16, env=None, greedy: bool = True, run: int = 0,
+             seed: int = 0, video=None, video_episodes: int = 1) -> dict:
+    """Returns and lengths of `episodes` fresh episodes of a saved agent (a run directory,
+    its agent.safetensors, or a `load_agent` result) on `env` (default: the one it trained
+    on), compiled on JAX environments; their mean, std and IQM. `video="out.gif"` (or .mp4)
+    also renders `video_episodes` episodes with Gymnasium's environment of that id.
+
+        report = pgax.evaluate("runs/ppo-CartPole-v1", episodes=32)
+        report["return_mean"], report["returns"], report["lengths"]
+    """
+    from pgax.training.evaluation import TrainedAgent, record_video
+    from pgax.training.evaluation import evaluate as evaluate_episodes
+
+    trained = agent if isinstance(agent, TrainedAgent) else load_agent(agent)
+    report = evaluate_episodes(trained, episodes, env, greedy, run, seed)
+    if video is not None:
+        report["video"] = record_video(trained, video, env, video_episodes, greedy, run, seed)
+    return report

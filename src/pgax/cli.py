@@ -256,6 +256,72 @@ class Experiment:
             raise ConfigError(f"--runs is {self.runs}; it must be an integer >= 2.")
 
 
+@dataclasses.dataclass(frozen=True)
+class Eval:
+    """Evaluate a saved agent: --episodes fresh episodes on the environment it trained on (or
+    --env, one with the same spaces), compiled on JAX environments; writes eval.json (each
+    episode's return and length, mean ± std, IQM) beside the agent and prints a table.
+    --video FILE.gif|.mp4 renders episodes with Gymnasium's environment of the same id."""
+
+    run: tyro.conf.Positional[Path]
+    """a run directory (pgax train's --out) or its agent.safetensors"""
+    episodes: int = 16
+    """evaluation episodes"""
+    env: str | None = None
+    """evaluate on this environment id instead (same observation and action spaces)"""
+    greedy: bool = True
+    """act greedily (argmax / mean action); --no-greedy samples from π"""
+    seed_index: int = 0
+    """which of the run's seeds to evaluate (0 .. seeds − 1)"""
+    seed: int = 0
+    """seed of the episodes (and of the sampled actions)"""
+    video: Path | None = None
+    """also render episodes to this .gif or .mp4 file (mp4: pip install 'pgax[video]')"""
+    video_episodes: int = 1
+    """episodes in the video"""
+    out: Path | None = None
+    """where to write eval.json (default: beside the agent)"""
+
+    def __post_init__(self):
+        if not validating():
+            return
+        for name in ("episodes", "video_episodes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"--{name.replace('_', '-')} is {value!r}; it must be an "
+                                  "integer >= 1.")
+
+
+def run_eval(config: Eval) -> dict:
+    from rich.console import Console
+    from rich.table import Table
+
+    from pgax.api import evaluate
+    from pgax.io.files import write_json
+
+    report = evaluate(config.run, episodes=config.episodes, env=config.env,
+                      greedy=config.greedy, run=config.seed_index, seed=config.seed,
+                      video=config.video, video_episodes=config.video_episodes)
+    directory = config.run if config.run.is_dir() else config.run.parent
+    out = config.out if config.out is not None else directory / "eval.json"
+    write_json(out, report)
+    table = Table(title=f"{report['algo']} on {report['env']}: {report['episodes']} "
+                        f"{report['policy']} episodes, seed {report['run']} of the run")
+    for column in ("return mean ± std", "IQM", "min", "max", "mean length"):
+        table.add_column(column, justify="right")
+    returns = report["returns"]
+    table.add_row(f"{report['return_mean']:.1f} ± {report['return_std']:.1f}",
+                  f"{report['return_iqm']:.1f}", f"{min(returns):.1f}", f"{max(returns):.1f}",
+                  f"{report['length_mean']:.1f}")
+    console = Console()
+    console.print(table)
+    written = f"wrote {out}"
+    if "video" in report:
+        written += f" and {report['video']['video']} ({report['video']['frames']} frames)"
+    console.print(written)
+    return report
+
+
 def run_experiment(config: Experiment) -> dict:
     from pgax import experiments
 
@@ -497,10 +563,11 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         with validation_deferred():
             config = tyro.extras.subcommand_cli_from_dict(
-                {"solve": Solve, "experiment": Experiment}, args=argv, prog="pgax",
+                {"solve": Solve, "experiment": Experiment, "eval": Eval}, args=argv,
+                prog="pgax",
                 description="pgax: policy-gradient and actor-critic reinforcement learning on "
-                "JAX. Commands: train ALGO (pgax train --help lists the algorithms), solve, "
-                "experiment; pgax --version.")
+                "JAX. Commands: train ALGO (pgax train --help lists the algorithms), eval RUN "
+                "(episodes and videos of a trained agent), solve, experiment; pgax --version.")
         config = validated(config)
         from pgax import process
 
@@ -509,6 +576,8 @@ def main(argv: list[str] | None = None) -> int:
             run_solve(config)
         elif isinstance(config, Experiment):
             run_experiment(config)
+        elif isinstance(config, Eval):
+            run_eval(config)
     except PgaxError as error:
         print(f"pgax: error: {name_flags(str(error), fields)}", file=sys.stderr)
         return 2

@@ -103,12 +103,15 @@ class FrameStack(_wrapper_base()):
         return self.frames.copy(), reward, terminated, truncated, info
 
 
-def make_atari(name: str):
-    """One preprocessed Atari environment (see the module docstring)."""
+def make_atari(name: str, render_mode: str | None = None):
+    """One preprocessed Atari environment (see the module docstring); `render_mode` as
+    Gymnasium takes it (render() then draws the full-colour screen)."""
     import gymnasium as gym
     from gymnasium.wrappers import AtariPreprocessing, RecordEpisodeStatistics
 
     kwargs = {"frameskip": 1} if name.startswith("ALE/") else {}
+    if render_mode is not None:
+        kwargs["render_mode"] = render_mode
     env = RecordEpisodeStatistics(gym.make(name, **kwargs))
     env = AtariPreprocessing(env, noop_max=30, frame_skip=4, screen_size=SCREEN,
                              terminal_on_life_loss=False, grayscale_obs=True)

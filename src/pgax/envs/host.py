@@ -312,9 +312,11 @@ def _register_atari():
     gym.register_envs(ale_py)
 
 
-def gymnasium_factory(name: str, atari_preprocessing: bool = True) -> Callable[[], object]:
+def gymnasium_factory(name: str, atari_preprocessing: bool = True,
+                      render_mode: str | None = None) -> Callable[[], object]:
     """A function that makes one Gymnasium environment `name` (flattened observations; Atari
-    with the standard preprocessing), checking now that it can be made."""
+    with the standard preprocessing; `render_mode` as Gymnasium takes it), checking now that
+    it can be made."""
     import gymnasium as gym
     from gymnasium import error as gym_error
 
@@ -326,8 +328,8 @@ def gymnasium_factory(name: str, atari_preprocessing: bool = True) -> Callable[[
         if atari and atari_preprocessing:
             from pgax.envs.atari import make_atari
 
-            return make_atari(name)
-        env = gym.make(name)
+            return make_atari(name, render_mode=render_mode)
+        env = gym.make(name, render_mode=render_mode)
         if not isinstance(env.observation_space, gym.spaces.Box):
             env = gym.wrappers.FlattenObservation(env)
         return env

@@ -173,8 +173,9 @@ class CompiledRunner:
                             length=iterations)
 
     def evaluate(self, agent_state: AgentState, key, episodes: int, greedy: bool = True,
-                 max_steps: int | None = None):
-        """Undiscounted returns of `episodes` fresh episodes, acting greedily by default."""
+                 max_steps: int | None = None, lengths: bool = False):
+        """Undiscounted returns of `episodes` fresh episodes, acting greedily by default
+        (with `lengths`, (returns, episode lengths))."""
         env, params, spec = self.env, self.env_params, self.agent.action_spec
         if max_steps is None:
             max_steps = int(getattr(params, "max_steps_in_episode", 1000))
@@ -184,11 +185,11 @@ class CompiledRunner:
         is_truncated = jax.vmap(env.is_truncated, in_axes=(0, None))
 
         def cond(carry):
-            t, _, _, _, done, _ = carry
+            t, _, _, _, done, *_ = carry
             return jnp.logical_and(t < max_steps, ~jnp.all(done))
 
         def body(carry):
-            t, env_state, raw, total, done, core = carry
+            t, env_state, raw, total, done, core, *counted = carry
             step_key = jax.random.fold_in(key, t)
             starts = jnp.broadcast_to(t == 0, (episodes,))
             core, (outputs, values) = self.agent.step_outputs(
@@ -202,12 +203,16 @@ class CompiledRunner:
             raw, env_state, reward, terminated, _ = step_env(
                 keys, env_state, distribution_for(spec).env_action(actions), params)
             total = total + jnp.where(done, 0.0, reward)
+            counted = [c + (~done).astype(jnp.int32) for c in counted]  # this step's, if live
             ended = jnp.logical_or(terminated, is_truncated(env_state, params))
-            return t + 1, env_state, raw, total, jnp.logical_or(done, ended), core
+            return (t + 1, env_state, raw, total, jnp.logical_or(done, ended), core, *counted)
 
         init = (jnp.zeros((), jnp.int32), env_state, raw, jnp.zeros(episodes, jnp.float32),
                 jnp.zeros(episodes, bool), self.agent.initial_carry(episodes))
-        return jax.lax.while_loop(cond, body, init)[3]
+        if lengths:
+            init = (*init, jnp.zeros(episodes, jnp.int32))
+        final = jax.lax.while_loop(cond, body, init)
+        return (final[3], final[6]) if lengths else final[3]
 
 
 def check_fits(params, template, name: str) -> None:

@@ -306,15 +306,18 @@ class HostRunner:
     # ---- evaluation ---------------------------------------------------------------------
 
     def evaluate(self, agent_state: AgentState, envs: HostVectorEnv, greedy: bool = True,
-                 rng: np.random.Generator | None = None, max_steps: int | None = None):
+                 rng: np.random.Generator | None = None, max_steps: int | None = None,
+                 lengths: bool = False):
         """The undiscounted return of one episode in each of `envs` (acting greedily by
-        default); an episode still running after `max_steps` counts what it has earned."""
+        default); an episode still running after `max_steps` counts what it has earned.
+        With `lengths`, (returns, episode lengths)."""
         rng = rng if rng is not None else np.random.default_rng(0)
         max_steps = max_steps or steps_limit(envs)
         count = envs.num_envs
         raw = envs.reset()
         returns = np.full(count, np.nan)
         running = np.zeros(count)
+        steps = np.zeros(count, np.int64)
         policy = NumpyPolicy(self.agent, agent_state) if self.numpy_actor else None
         carry, starts = self.agent.initial_carry(count), np.ones(count, bool)
         spec = self.agent.action_spec
@@ -328,10 +331,12 @@ class HostRunner:
                 action = np.asarray(distribution_for(spec).greedy(outputs) if greedy else action)
             step = envs.step(self.action_map(action))
             running += np.where(np.isnan(returns), step.rewards, 0.0)
+            steps += np.isnan(returns) & (True if step.valid is None else step.valid)
             for index, value, _ in step.finished:
                 if np.isnan(returns[index]):
                     returns[index] = value
             if not np.isnan(returns).any():
                 break
             raw, starts = step.observations, step.terminated | step.truncated
-        return np.where(np.isnan(returns), running, returns)
+        returns = np.where(np.isnan(returns), running, returns)
+        return (returns, steps) if lengths else returns
