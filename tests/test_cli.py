@@ -166,3 +166,15 @@ def test_kl_pg_takes_a_trained_run_as_its_reference(tmp_path, monkeypatch):
         np.testing.assert_array_equal(np.asarray(got), np.asarray(saved)[0])
     done = _pgax("train", "ppo", "--reference", str(first))
     assert done.returncode == 2 and "--reference" in done.stdout + done.stderr
+
+
+def test_pgax_help_lists_every_command_on_one_line_each():
+    from pgax.cli import main
+
+    shown = _pgax("--help")
+    assert shown.returncode == 0
+    lines = shown.stdout.splitlines()
+    for command in ("train ALGO", "eval RUN", "experiment NAME", "solve", "--version"):
+        assert sum(line.strip().startswith(command) for line in lines) == 1, command
+    assert all(len(line) <= 100 for line in lines)
+    assert main([]) == 2  # no command: the same help, as an error

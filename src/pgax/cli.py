@@ -258,10 +258,10 @@ class Experiment:
 
 @dataclasses.dataclass(frozen=True)
 class Eval:
-    """Evaluate a saved agent: --episodes fresh episodes on the environment it trained on (or
-    --env, one with the same spaces), compiled on JAX environments; writes eval.json (each
-    episode's return and length, mean ± std, IQM) beside the agent and prints a table.
-    --video FILE.gif|.mp4 renders episodes with Gymnasium's environment of the same id."""
+    """Evaluate a saved agent: fresh episodes on the environment it trained on (or on
+    another with the same spaces), compiled on JAX environments; writes eval.json (each
+    episode's return and length, mean ± std, IQM) beside the agent and prints a table; a
+    video (.gif or .mp4) is rendered by Gymnasium's environment of the same id."""
 
     run: tyro.conf.Positional[Path]
     """a run directory (pgax train's --out) or its agent.safetensors"""
@@ -280,7 +280,7 @@ class Eval:
     video_episodes: int = 1
     """episodes in the video"""
     out: Path | None = None
-    """where to write eval.json (default: beside the agent)"""
+    """where to write eval.json (None: beside the agent)"""
 
     def __post_init__(self):
         if not validating():
@@ -535,6 +535,18 @@ def parse_train(argv: list[str]):
     return algo, validated(options)
 
 
+TOP_HELP = """usage: pgax COMMAND [ARGS]   (pgax COMMAND --help for its flags)
+
+pgax: policy-gradient and actor-critic reinforcement learning on JAX.
+
+commands:
+  train ALGO       train an agent on an environment (pgax train --help lists the algorithms)
+  eval RUN         episodes, statistics and a video of a trained agent (eval.json)
+  experiment NAME  reproduce a figure of the lecture or the textbook
+  solve            solve a lecture problem exactly with the exact policy gradient
+  --version        print pgax's version"""
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `pgax` command; returns the process exit status."""
     from pgax.agents import algorithms
@@ -542,6 +554,9 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     algo, options, fields = None, None, ()
     try:
+        if argv in ([], ["-h"], ["--help"]):
+            print(TOP_HELP, file=sys.stdout if argv else sys.stderr)
+            return 0 if argv else 2
         if argv[:1] in (["--version"], ["-V"]):
             from pgax import __version__
 
