@@ -116,7 +116,12 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                wall_clock_s=time.perf_counter() - started, compile_s=trainer.compile_s,
                train_s=trainer.train_seconds(), final_state=runner.final_state(),
                solved_at_s=trainer.solved_at_s, greedy_eval=greedy_eval, runner=runner.kind,
-               agent=runner.agent)
+               agent=runner.agent, options=dict(
+                   env=env if isinstance(env, str) else runner.env_name, steps=steps,
+                   seeds=seeds, seed=seed, sweep=sweep, evals=evals,
+                   eval_episodes=eval_episodes, greedy_eval=greedy_eval,
+                   stop_at_return=stop_at_return, vectorization=vectorization,
+                   actors=actors, address=address))
 
 
 def make_runner(algo: str, env, config=None, **overrides):

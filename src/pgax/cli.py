@@ -188,8 +188,8 @@ def run_train(algo: str, options) -> dict:
     console.print(
         f"compile {summary['compile_s']:.1f} s, train {summary['train_s']:.1f} s, "
         f"{summary['steps_per_second']:,.0f} steps/s over all runs, wall clock "
-        f"{summary['wall_clock_s']:.1f} s; wrote {out}/results.json, metrics.csv, "
-        "learning_curve.png, agent.safetensors, checkpoint.safetensors"
+        f"{summary['wall_clock_s']:.1f} s; wrote {out}/results.json, config.yaml, "
+        "metrics.csv, learning_curve.png, agent.safetensors, checkpoint.safetensors"
         + (", tensorboard/" if options.tensorboard else ""))
     return summary
 
@@ -491,7 +491,9 @@ def _preset_defaults(algo: str, rest: list[str]):
 def _train_help() -> str:
     from pgax.agents import algorithms
 
-    lines = ["usage: pgax train ALGO [--env ID] [--steps N] [--seeds K] [flags]", "",
+    lines = ["usage: pgax train ALGO [--env ID] [--steps N] [--seeds K] [flags]",
+             "       pgax train --config FILE.yaml [flags]   (a run's config.yaml, flags over it)",
+             "       pgax train --from RUN_DIR [flags]       (repeat the run in RUN_DIR)", "",
              "Train a deep agent: on a JAX-native environment the whole loop is compiled and "
              "seeds are vmapped; on a Gymnasium/envpool environment only its stepping runs in "
              "Python. 'pgax train ALGO --help' lists ALGO's flags and their defaults.", "",
@@ -512,10 +514,24 @@ def _fields_of_command(command) -> list[str]:
 
 
 def parse_train(argv: list[str]):
-    """(algo, options) of `pgax train ALGO ...`'s arguments `argv` (ALGO first): the run's
-    options and ALGO's config, every field checked; ConfigError names the first bad one."""
+    """(algo, options) of `pgax train ALGO ...`'s arguments `argv` (ALGO first), or of
+    `pgax train --config FILE.yaml ...` / `--from RUN_DIR ...` (the file's run, under the
+    flags given): the run's options and ALGO's config, every field checked; ConfigError
+    names the first bad one."""
     from pgax.agents import algorithms
 
+    base = None
+    if argv[:1] in (["--config"], ["--from"]):
+        if len(argv) < 2:
+            raise ConfigError(f"{argv[0]} needs a path: a config.yaml, or a run directory.")
+        from pgax.training.results import read_run_config
+
+        base = read_run_config(argv[1])
+        if base.get("sweep"):
+            raise ConfigError(f"{argv[1]} is a sweep over {', '.join(base['sweep'])}; the "
+                              "command line runs one configuration, so repeat it from Python "
+                              "with pgax.train(..., sweep=...).")
+        argv = [base["algo"], *argv[2:]]
     algo, rest = argv[0], argv[1:]
     if algo not in algorithms():
         raise ConfigError(f"algorithm {algo!r} is not known; choose one of "
@@ -526,12 +542,20 @@ def parse_train(argv: list[str]):
         raise ConfigError(f"{distributed_flags[0].split('=')[0]} runs an algorithm's actors "
                           f"and learner on Ray; {algo} has none; use one of {', '.join(able)}.")
     command = train_command(algo)
-    default = command(config=_preset_defaults(algo, rest))
+    if base is None:
+        default = command(config=_preset_defaults(algo, rest))
+    else:  # the file's resolved config: no preset is applied over it
+        from pgax.agents import config_from_dict
+
+        names = {f.name for f in dataclasses.fields(command)} - {"config", "out", "resume"}
+        default = command(config=config_from_dict(algo, base["config"]),
+                          **{k: v for k, v in base.items() if k in names and k != "sweep"})
     with validation_deferred():  # checked below, so that an error names its flag
         options = tyro.cli(command, args=rest, prog=f"pgax train {algo}", default=default,
                            description=f"{algorithms()[algo].summary}. Trains on --env and "
-                           "writes results.json, metrics.csv, learning_curve.png, "
-                           "agent.safetensors, checkpoint.safetensors and tensorboard/ to --out.")
+                           "writes results.json, config.yaml (pgax train --config repeats it), "
+                           "metrics.csv, learning_curve.png, agent.safetensors, "
+                           "checkpoint.safetensors and tensorboard/ to --out.")
     return algo, validated(options)
 
 
@@ -573,6 +597,7 @@ def main(argv: list[str] | None = None) -> int:
             if argv[1] in algorithms():
                 fields = _fields_of_command(train_command(argv[1]))
             algo, options = parse_train(argv[1:])
+            fields = _fields_of_command(train_command(algo))
             choose_xla_cores(algo, options)
             run_train(algo, options)
             return 0

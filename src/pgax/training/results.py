@@ -33,6 +33,9 @@ class Run:
     greedy_eval: bool = True
     runner: str = "compiled"  # or "host": environments stepped in Python
     agent: ActorCriticAgent | None = dataclasses.field(repr=False, default=None)
+    # How `pgax.train` was called, apart from the algorithm and its config: the rest of what
+    # config.yaml needs to repeat the run (steps, seed, evals, ...).
+    options: dict = dataclasses.field(default_factory=dict)
 
     @property
     def runs(self) -> int:
@@ -68,6 +71,14 @@ class Run:
     def eval_return_std(self) -> float:
         return float(np.std(self.eval_return_per_seed))
 
+    def run_settings(self) -> list[dict]:
+        """What each run (each entry of eval_return_per_seed) had: its seed index and its
+        sweep values. Runs are sweep point-major: run r is seed r mod seeds of point
+        r // seeds."""
+        return [{"run": r, "seed_index": r % self.seeds,
+                 "sweep": {name: values[r // self.seeds] for name, values in self.sweep.items()}}
+                for r in range(self.runs)]
+
     def summary(self) -> dict:
         return {
             "algo": self.algo,
@@ -76,6 +87,7 @@ class Run:
             "seeds": self.seeds,
             "sweep": self.sweep,
             "eval_return_per_seed": self.eval_return_per_seed,
+            "run_settings": self.run_settings(),
             "eval_episode_returns": [[float(x) for x in run] for run in self.eval_returns[-1]],
             "eval_return_iqm": self.eval_return_iqm,
             "eval_return_mean": self.eval_return_mean,
@@ -92,7 +104,8 @@ class Run:
         }
 
     def save(self, out) -> Path:
-        """Write results.json, metrics.csv, learning_curve.png and agent.safetensors (every
+        """Write results.json, config.yaml (what `pgax train --config` repeats the run from),
+        metrics.csv, learning_curve.png and agent.safetensors (every
         run's final agent state: parameters, normalisation statistics, optimiser state) to
         `out`, each atomically; `load_agent(out)` reads the last back."""
         from pgax.io.checkpoint import save_agent_state
@@ -101,6 +114,7 @@ class Run:
 
         out = Path(out)
         write_json(out / "results.json", self.summary())
+        write_run_config(out / "config.yaml", self)
         if self.final_state is not None and self.agent is not None:
             save_agent_state(out / "agent.safetensors", self.final_state.agent, {
                 "algo": self.algo, "env": self.env, "runs": self.runs,
@@ -125,3 +139,68 @@ def write_metrics_csv(path, metrics: dict, steps_per_iteration: int) -> None:
     rows = [[(i + 1) * steps_per_iteration, r, *table[i][r]]
             for i in range(iterations) for r in range(runs)]
     write_csv(path, ["steps", "run", *names], rows)
+
+
+RUN_CONFIG_KEYS = ("env", "steps", "seeds", "seed", "sweep", "evals", "eval_episodes",
+                   "greedy_eval", "stop_at_return", "vectorization", "actors", "address")
+
+
+def run_config(run: Run) -> dict:
+    """The fully resolved description of a run: pgax's version, the algorithm, every
+    hyper-parameter, the environment id, seeds, sweep and the training options."""
+    from pgax import __version__
+
+    described = {"pgax_version": __version__, "algo": run.algo}
+    described.update({k: run.options[k] for k in RUN_CONFIG_KEYS if k in run.options})
+    described.setdefault("env", run.env)
+    described["config"] = _plain(dataclasses.asdict(run.config))
+    return described
+
+
+def _plain(value):
+    """Tuples as lists, recursively: what YAML's safe dumper writes as plain sequences."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
+def write_run_config(path, run: Run) -> None:
+    import yaml
+
+    from pgax.io.files import write_atomic
+
+    text = yaml.safe_dump(run_config(run), sort_keys=False, default_flow_style=None)
+    write_atomic(Path(path), text.encode())
+
+
+def read_run_config(path) -> dict:
+    """A config.yaml (or a run directory holding one) as `run_config` wrote it; ConfigError
+    naming what is wrong with it."""
+    import yaml
+
+    from pgax.agents import algorithms
+    from pgax.errors import ConfigError
+
+    path = Path(path)
+    path = path / "config.yaml" if path.is_dir() else path
+    if not path.is_file():
+        raise ConfigError(f"{path} does not exist; give a config.yaml (as every run writes) "
+                          "or the run directory that holds one.")
+    try:
+        described = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as error:
+        raise ConfigError(f"{path} is not readable YAML ({error}).") from error
+    if not isinstance(described, dict) or not isinstance(described.get("config", {}), dict):
+        raise ConfigError(f"{path} is not a pgax run config: it must be a mapping with algo, "
+                          "env and config.")
+    algo = described.get("algo")
+    if algo not in algorithms():
+        raise ConfigError(f"{path} names algo {algo!r}; it must be one of "
+                          f"{', '.join(algorithms())}.")
+    unknown = sorted(set(described) - {"pgax_version", "algo", "config", *RUN_CONFIG_KEYS})
+    if unknown:
+        raise ConfigError(f"{path} has keys pgax does not know: {', '.join(unknown)}; allowed "
+                          f"are algo, env, config, {', '.join(RUN_CONFIG_KEYS[1:])}.")
+    return described
