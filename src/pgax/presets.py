@@ -21,12 +21,17 @@ settings are applied under the user's own overrides, which always win. "none" ap
 - minatar (…-MinAtar, gymnax): PPO with 64 envs × 128 steps, 4 epochs × 8 minibatches,
   Adam 5e-4, the MinAtar CNN (Young & Tian 2019; PureJaxRL's and rejax's MinAtar configs).
 
+Over a family's settings lie an environment's own where pgax ships them
+(environment_presets.yaml: PPO on Pendulum-v1), skipped with preset "none".
+
 Other algorithms take the family's environment-side settings (normalisation, torso, entropy)
 and keep their own optimisation defaults, except A2C on Atari (16 envs × 5 steps, RMSprop 7e-4,
 value coefficient 0.25; Mnih et al. 2016, SB3 zoo).
 """
 
 from __future__ import annotations
+
+import functools
 
 from pgax.env_ids import parse
 from pgax.errors import ConfigError
@@ -85,6 +90,17 @@ def family(env) -> str:
     return "none"
 
 
+@functools.cache
+def environment_presets() -> dict:
+    """{environment id: {algorithm: settings}}: the per-environment settings shipped with
+    pgax as data (environment_presets.yaml), applied over the family's."""
+    from importlib.resources import files
+
+    import yaml
+
+    return yaml.safe_load(files("pgax").joinpath("environment_presets.yaml").read_text()) or {}
+
+
 def preset(name: str, algo: str) -> dict:
     """The settings of family `name` for `algo`."""
     if name not in FAMILIES:
@@ -97,6 +113,9 @@ def preset(name: str, algo: str) -> dict:
 def overrides_for(env, algo: str, name: str | None, overrides: dict) -> dict:
     """The preset of `name` (or of `env`'s family) with the user's `overrides` on top."""
     chosen = preset(name if name is not None else family(env), algo)
+    if isinstance(env, str) and name in (None, family(env)) and family(env) != "none":
+        # The environment's own settings, where it has them, over its family's.
+        chosen.update(environment_presets().get(parse(env).name, {}).get(algo, {}))
     # Settings for a field the algorithm's config does not have are dropped, not errors.
     from pgax.agents import algorithms, fields_of
 
