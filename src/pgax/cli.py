@@ -322,6 +322,51 @@ def run_eval(config: Eval) -> dict:
     return report
 
 
+@dataclasses.dataclass(frozen=True)
+class CheckEnv:
+    """Check a Gymnasium environment before training on it: Gymnasium's env checker, an
+    action space pgax handles, observations in their space and finite, finite rewards,
+    boolean end flags, a real final observation at a time-limit cut, seeded replay, and
+    steps per second. Prints one report; the exit status is 1 if any check fails."""
+
+    target: tyro.conf.Positional[str]
+    """a Gymnasium id (CartPole-v1 as 'gymnasium:CartPole-v1', HalfCheetah-v5, ...) or
+    'module:function' returning a gymnasium.Env"""
+    steps: int = 2_000
+    """random-action steps to check"""
+    seed: int = 0
+    """seed of the resets and the random actions"""
+
+    def __post_init__(self):
+        if not validating():
+            return
+        if isinstance(self.steps, bool) or not isinstance(self.steps, int) or self.steps < 1:
+            raise ConfigError(f"--steps is {self.steps!r}; it must be an integer >= 1.")
+
+
+def run_check_env(config: CheckEnv) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from pgax.envs.check import check_environment, environment_factory
+
+    name, make = environment_factory(config.target)
+    findings = check_environment(make, config.steps, config.seed)
+    table = Table(title=f"check-env {name}")
+    for column in ("check", "result", "detail"):
+        table.add_column(column)
+    colours = {"ok": "green", "warn": "yellow", "fail": "red"}
+    for finding in findings:
+        table.add_row(finding.check, f"[{colours[finding.status]}]{finding.status}[/]",
+                      finding.detail)
+    console = Console()
+    console.print(table)
+    failed = [f.check for f in findings if f.status == "fail"]
+    console.print(f"{len(failed)} failed: {', '.join(failed)}" if failed else
+                  "every check passed")
+    return 1 if failed else 0
+
+
 def run_experiment(config: Experiment) -> dict:
     from pgax import experiments
 
@@ -566,6 +611,7 @@ pgax: policy-gradient and actor-critic reinforcement learning on JAX.
 commands:
   train ALGO       train an agent on an environment (pgax train --help lists the algorithms)
   eval RUN         episodes, statistics and a video of a trained agent (eval.json)
+  check-env ID     check a Gymnasium environment (or module:factory) before training on it
   experiment NAME  reproduce a figure of the lecture or the textbook
   solve            solve a lecture problem exactly with the exact policy gradient
   --version        print pgax's version"""
@@ -603,11 +649,13 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         with validation_deferred():
             config = tyro.extras.subcommand_cli_from_dict(
-                {"solve": Solve, "experiment": Experiment, "eval": Eval}, args=argv,
+                {"solve": Solve, "experiment": Experiment, "eval": Eval,
+                 "check-env": CheckEnv}, args=argv,
                 prog="pgax",
                 description="pgax: policy-gradient and actor-critic reinforcement learning on "
                 "JAX. Commands: train ALGO (pgax train --help lists the algorithms), eval RUN "
-                "(episodes and videos of a trained agent), solve, experiment; pgax --version.")
+                "(episodes and videos of a trained agent), check-env ID, solve, experiment; pgax "
+                "--version.")
         config = validated(config)
         from pgax import process
 
@@ -618,6 +666,8 @@ def main(argv: list[str] | None = None) -> int:
             run_experiment(config)
         elif isinstance(config, Eval):
             run_eval(config)
+        elif isinstance(config, CheckEnv):
+            return run_check_env(config)
     except PgaxError as error:
         print(f"pgax: error: {name_flags(str(error), fields)}", file=sys.stderr)
         return 2
