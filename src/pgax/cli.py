@@ -367,6 +367,52 @@ def run_check_env(config: CheckEnv) -> int:
     return 1 if failed else 0
 
 
+@dataclasses.dataclass(frozen=True)
+class Compare:
+    """Compare runs: the final return's IQM, median and mean over each group's runs with 95 %
+    bootstrap intervals (Agarwal et al. 2021), and their learning curves on one figure. Runs
+    are grouped by algorithm, environment and sweep value; writes compare.json and
+    compare.png to --out and prints the table."""
+
+    runs: tyro.conf.Positional[tuple[Path, ...]]
+    """run directories (pgax train's --out)"""
+    out: Path = Path("runs/compare")
+    """where to write compare.json and compare.png"""
+    samples: int = 2_000
+    """bootstrap resamples"""
+    seed: int = 0
+    """seed of the bootstrap"""
+
+    def __post_init__(self):
+        if not validating():
+            return
+        if isinstance(self.samples, bool) or not isinstance(self.samples, int) \
+                or self.samples < 100:
+            raise ConfigError(f"--samples is {self.samples!r}; it must be an integer >= 100.")
+
+
+def run_compare(config: Compare) -> dict:
+    from rich.console import Console
+    from rich.table import Table
+
+    from pgax.training.compare import STATISTICS, compare
+
+    report = compare(config.runs, config.out, config.samples, config.seed)
+    table = Table(title="final evaluation return over runs (95 % bootstrap intervals)")
+    table.add_column("group")
+    table.add_column("runs", justify="right")
+    for name in STATISTICS:
+        table.add_column(name.upper() if name == "iqm" else name, justify="right")
+    for label, row in report["groups"].items():
+        table.add_row(label, str(row["runs"]), *(
+            f"{row[n]['estimate']:.1f} [{row[n]['low']:.1f}, {row[n]['high']:.1f}]"
+            for n in STATISTICS))
+    console = Console()
+    console.print(table)
+    console.print(f"wrote {config.out / 'compare.json'} and {config.out / 'compare.png'}")
+    return report
+
+
 def run_experiment(config: Experiment) -> dict:
     from pgax import experiments
 
@@ -611,6 +657,7 @@ pgax: policy-gradient and actor-critic reinforcement learning on JAX.
 commands:
   train ALGO       train an agent on an environment (pgax train --help lists the algorithms)
   eval RUN         episodes, statistics and a video of a trained agent (eval.json)
+  compare RUN ...  final-return IQM / median / mean with bootstrap intervals, learning curves
   check-env ID     check a Gymnasium environment (or module:factory) before training on it
   experiment NAME  reproduce a figure of the lecture or the textbook
   solve            solve a lecture problem exactly with the exact policy gradient
@@ -650,11 +697,12 @@ def main(argv: list[str] | None = None) -> int:
         with validation_deferred():
             config = tyro.extras.subcommand_cli_from_dict(
                 {"solve": Solve, "experiment": Experiment, "eval": Eval,
-                 "check-env": CheckEnv}, args=argv,
+                 "compare": Compare, "check-env": CheckEnv}, args=argv,
                 prog="pgax",
                 description="pgax: policy-gradient and actor-critic reinforcement learning on "
                 "JAX. Commands: train ALGO (pgax train --help lists the algorithms), eval RUN "
-                "(episodes and videos of a trained agent), check-env ID, solve, experiment; pgax "
+                "(episodes and videos of a trained agent), compare RUN ..., check-env ID, solve, "
+                "experiment; pgax "
                 "--version.")
         config = validated(config)
         from pgax import process
@@ -666,6 +714,8 @@ def main(argv: list[str] | None = None) -> int:
             run_experiment(config)
         elif isinstance(config, Eval):
             run_eval(config)
+        elif isinstance(config, Compare):
+            run_compare(config)
         elif isinstance(config, CheckEnv):
             return run_check_env(config)
     except PgaxError as error:

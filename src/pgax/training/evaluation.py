@@ -24,13 +24,7 @@ import numpy as np
 
 from pgax import env_ids
 from pgax.errors import ConfigError
-
-
-def interquartile_mean(values) -> float:
-    """The mean of the middle 50 % of `values` (Agarwal et al. 2021, arXiv 2108.13264)."""
-    values = np.sort(np.ravel(values))
-    cut = len(values) // 4
-    return float(np.mean(values[cut:len(values) - cut]))
+from pgax.training.compare import iqm
 
 
 class _AgentAndState(NamedTuple):
@@ -142,7 +136,7 @@ def evaluate(trained: TrainedAgent, episodes: int = 16, env=None, greedy: bool =
             "policy": "greedy" if greedy else "stochastic", "seed": seed,
             "episodes": episodes, "returns": returns.tolist(), "lengths": lengths.tolist(),
             "return_mean": float(returns.mean()), "return_std": float(returns.std()),
-            "return_iqm": interquartile_mean(returns),
+            "return_iqm": float(iqm(returns)),
             "length_mean": float(lengths.mean())}
 
 

@@ -88,6 +88,10 @@ class Run:
             "sweep": self.sweep,
             "eval_return_per_seed": self.eval_return_per_seed,
             "run_settings": self.run_settings(),
+            # Every evaluation's mean return per run: the learning curves `pgax compare` draws.
+            "eval_curve": {"steps": [int(x) for x in self.eval_steps],
+                           "return_per_run": [[float(v) for v in row] for row in
+                                              self.eval_returns.mean(axis=-1)]},
             "eval_episode_returns": [[float(x) for x in run] for run in self.eval_returns[-1]],
             "eval_return_iqm": self.eval_return_iqm,
             "eval_return_mean": self.eval_return_mean,

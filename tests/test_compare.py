@@ -1,0 +1,63 @@
+"""pgax compare: final-return IQM / median / mean with bootstrap intervals, grouped runs."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import pgax
+from pgax.training.compare import bootstrap_interval, iqm
+
+
+def test_the_iqm_is_rliables_25_percent_trimmed_mean():
+    rng = np.random.default_rng(0)
+    for n in (4, 5, 10, 17, 100):
+        x = rng.normal(size=n) * 10
+        assert iqm(x) == pytest.approx(stats.trim_mean(x, 0.25))
+    assert iqm([1.0, 2.0, 3.0, 100.0]) == pytest.approx(2.5)  # the outlier is cut
+
+
+def test_the_bootstrap_interval_covers_the_mean_as_often_as_it_says():
+    rng = np.random.default_rng(1)
+    covered = 0
+    for trial in range(200):
+        sample = rng.normal(3.0, 1.0, 30)
+        _, low, high = bootstrap_interval(sample, "mean", samples=1000, seed=trial)
+        covered += low <= 3.0 <= high
+    # 95 % nominal; the percentile bootstrap at n = 30 covers 91–96 % (binomial sd 1.5 %).
+    assert 0.89 <= covered / 200 <= 0.99
+    point, low, high = bootstrap_interval([5.0] * 8, "iqm")
+    assert point == low == high == 5.0
+
+
+def _pgax(*args, cwd):
+    command = [str(Path(sys.executable).with_name("pgax")), *args]
+    return subprocess.run(command, capture_output=True, text=True, cwd=cwd)
+
+
+def test_pgax_compare_groups_runs_by_algorithm_and_sweep_value(tmp_path):
+    ppo = pgax.train("ppo", "CartPole-v1", 4096, seeds=3, evals=2, progress=False)
+    ppo.save(tmp_path / "ppo")
+    swept = pgax.train("a2c", "CartPole-v1", 4096, seeds=2, evals=2, progress=False,
+                       sweep={"learning_rate": [1e-3, 1e-4]})
+    swept.save(tmp_path / "a2c")
+    done = _pgax("compare", "ppo", "a2c", "--out", "cmp", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    groups = report["groups"]
+    assert set(groups) == {"ppo CartPole-v1", "a2c CartPole-v1 learning_rate=0.001",
+                           "a2c CartPole-v1 learning_rate=0.0001"}
+    assert groups["ppo CartPole-v1"]["runs"] == 3
+    finals = ppo.eval_return_per_seed
+    assert groups["ppo CartPole-v1"]["mean"]["estimate"] == pytest.approx(np.mean(finals))
+    assert groups["ppo CartPole-v1"]["median"]["estimate"] == pytest.approx(np.median(finals))
+    for row in groups.values():
+        for name in ("iqm", "median", "mean"):
+            assert row[name]["low"] <= row[name]["estimate"] <= row[name]["high"]
+    assert (tmp_path / "cmp" / "compare.png").stat().st_size > 0
+    missing = _pgax("compare", "nowhere", cwd=tmp_path)
+    assert missing.returncode == 2 and "no results.json" in missing.stderr
