@@ -63,83 +63,68 @@ class ActionDistribution(abc.ABC):
     @abc.abstractmethod
     def head_size(self) -> int:
         """W, the width of the policy head's output."""
-        raise NotImplementedError
 
     @property
     @abc.abstractmethod
     def action_shape(self) -> tuple[int, ...]:
         """The shape of one action as agents store it (before `env_action`)."""
-        raise NotImplementedError
 
     @property
     @abc.abstractmethod
     def action_dtype(self):
         """The dtype of stored actions: int32 choices or float32 vectors."""
-        raise NotImplementedError
 
     # ---- JAX --------------------------------------------------------------------------------
 
     @abc.abstractmethod
     def log_prob(self, outputs, actions):
         """ln π(a|s) of stored actions [..., *action_shape] under head outputs [..., W]: [...]."""
-        raise NotImplementedError
 
     @abc.abstractmethod
     def entropy(self, outputs):
         """H[π(·|s)] [...]."""
-        raise NotImplementedError
 
     @abc.abstractmethod
     def kl(self, p_outputs, q_outputs):
         """KL(p‖q) [...] between the policies two head outputs describe, in closed form."""
-        raise NotImplementedError
 
     @abc.abstractmethod
     def noise(self, key, shape: tuple[int, ...]):
         """The randomness of `shape` actions, [*shape, N], drawn in one call."""
-        raise NotImplementedError
 
     @abc.abstractmethod
     def sample(self, outputs, noise):
         """A ~ π(·|s) [..., *action_shape] from head outputs and `noise` as `noise` draws it."""
-        raise NotImplementedError
 
     @abc.abstractmethod
     def greedy(self, outputs):
         """The deterministic action of the policy [..., *action_shape]."""
-        raise NotImplementedError
 
     @abc.abstractmethod
     def env_action(self, action):
         """What the environment is stepped with, from a stored action."""
-        raise NotImplementedError
 
     # ---- NumPy twins (host acting) ----------------------------------------------------------
 
     @abc.abstractmethod
     def location_scale_np(self, outputs: np.ndarray):
         """(location, scale) of a head output [..., W]: what `sample_np` and `greedy_np` take."""
-        raise NotImplementedError
 
     @abc.abstractmethod
     def noise_np(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
         """`noise`'s distribution drawn by a NumPy generator: float32 [*shape, N]."""
-        raise NotImplementedError
 
     @abc.abstractmethod
     def sample_np(self, location: np.ndarray, scale, noise: np.ndarray) -> np.ndarray:
         """`sample` in NumPy, from the head split into (location, scale)."""
-        raise NotImplementedError
 
     @abc.abstractmethod
     def greedy_np(self, location: np.ndarray) -> np.ndarray:
         """`greedy` in NumPy, from the head's location."""
-        raise NotImplementedError
 
     @abc.abstractmethod
     def env_action_np(self, action: np.ndarray) -> np.ndarray:
         """`env_action` in NumPy (float32 for Gaussians, the stored choices for softmaxes)."""
-        raise NotImplementedError
 
 
 class Categorical(ActionDistribution):
