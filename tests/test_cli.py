@@ -178,3 +178,24 @@ def test_pgax_help_lists_every_command_on_one_line_each():
         assert sum(line.strip().startswith(command) for line in lines) == 1, command
     assert all(len(line) <= 100 for line in lines)
     assert main([]) == 2  # no command: the same help, as an error
+
+
+def test_help_text_is_reflowed_not_wrapped_mid_sentence(capsys):
+    from pgax.cli import main, reflow
+
+    assert reflow("one line\n    and its continuation\n    4 epochs on\n\n    - an item\n"
+                  "    1. another") == "one line and its continuation 4 epochs on\n\n- an item\n" \
+                                       "1. another"
+    from tyro import _docstrings
+
+    from pgax.agents.ppo import PPOConfig
+    from pgax.cli import TrainOptions, use_reflowed_help
+
+    use_reflowed_help()
+    for cls, name in ((TrainOptions, "env"), (TrainOptions, "steps"), (PPOConfig, "epochs")):
+        assert "\n" not in _docstrings.get_field_docstring(cls, name, ())
+    with pytest.raises(SystemExit):
+        main(["train", "ppo", "--help"])
+    text = " ".join(re.sub(r"[│╭╮╰╯─]", " ", capsys.readouterr().out).split())
+    assert "PPO with the clip objective. Defaults: PureJaxRL's CartPole settings (128 steps, 4 " \
+           "epochs × 4 minibatches" in text

@@ -10,7 +10,12 @@ import pytest
 from scipy import stats
 
 import pgax
-from pgax.training.compare import bootstrap_interval, iqm
+from pgax.training.compare import (
+    bootstrap_interval,
+    improvement_interval,
+    iqm,
+    probability_of_improvement,
+)
 
 
 def test_the_iqm_is_rliables_25_percent_trimmed_mean():
@@ -19,6 +24,18 @@ def test_the_iqm_is_rliables_25_percent_trimmed_mean():
         x = rng.normal(size=n) * 10
         assert iqm(x) == pytest.approx(stats.trim_mean(x, 0.25))
     assert iqm([1.0, 2.0, 3.0, 100.0]) == pytest.approx(2.5)  # the outlier is cut
+
+
+def test_the_probability_of_improvement_is_mann_whitneys_u_over_n_m():
+    assert probability_of_improvement([1, 3, 5], [2, 4]) == pytest.approx(0.5)
+    assert probability_of_improvement([500, 500], [500, 10]) == pytest.approx(0.75)  # a tie
+    rng = np.random.default_rng(1)
+    for n, m in ((5, 7), (10, 3), (20, 20)):
+        x, y = rng.integers(0, 6, n).astype(float), rng.integers(0, 6, m).astype(float)
+        u = stats.mannwhitneyu(x, y, alternative="greater").statistic
+        assert probability_of_improvement(x, y) == pytest.approx(u / (n * m))
+    estimate, low, high = improvement_interval(rng.normal(1, 1, 30), rng.normal(0, 1, 30))
+    assert 0.5 < low <= estimate <= high <= 1.0  # a shift of one σ: about 0.76
 
 
 def test_the_bootstrap_interval_covers_the_mean_as_often_as_it_says():
@@ -58,6 +75,13 @@ def test_pgax_compare_groups_runs_by_algorithm_and_sweep_value(tmp_path):
     for row in groups.values():
         for name in ("iqm", "median", "mean"):
             assert row[name]["low"] <= row[name]["estimate"] <= row[name]["high"]
+    pairs = report["probability_of_improvement"]
+    assert len(pairs) == 3  # every two of the three CartPole groups
+    first = next(p for p in pairs if p["group"] == "ppo CartPole-v1"
+                 and p["over"] == "a2c CartPole-v1 learning_rate=0.001")
+    a2c = [v for r, v in zip(swept.run_settings(), swept.eval_return_per_seed, strict=True)
+           if r["sweep"]["learning_rate"] == 1e-3]
+    assert first["estimate"] == pytest.approx(probability_of_improvement(finals, a2c))
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 0
     missing = _pgax("compare", "nowhere", cwd=tmp_path)
     assert missing.returncode == 2 and "no results.json" in missing.stderr

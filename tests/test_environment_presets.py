@@ -7,20 +7,57 @@ from pgax import presets
 
 
 def test_an_environments_own_settings_lie_over_its_familys_and_under_the_users():
-    shipped = presets.environment_presets()["Pendulum-v1"]["ppo"]
+    shipped = {k: v for k, v in presets.environment_presets()["Pendulum-v1"]["ppo"].items()
+               if k != "steps"}
     chosen = presets.overrides_for("Pendulum-v1", "ppo", None, {"gamma": 0.9})
     assert chosen == dict(shipped, gamma=0.9)  # the user's flag wins
     # The same environment through Gymnasium, and with its family named explicitly.
     assert presets.overrides_for("gymnasium:Pendulum-v1", "ppo", "classic", {}) == shipped
     assert presets.overrides_for("Pendulum-v1", "ppo", "none", {}) == {}
-    assert presets.overrides_for("Pendulum-v1", "trpo", None, {}) == {}  # none for trpo
+    assert presets.overrides_for("Pendulum-v1", "reinforce", None, {}) == {}  # none for it
     assert presets.overrides_for("CartPole-v1", "ppo", None, {}) == {}
     for settings in presets.environment_presets().values():  # every field is a real one
         for algo, fields in settings.items():
-            pgax.agents.make_config(algo, **fields)
+            pgax.agents.make_config(algo, **{k: v for k, v in fields.items() if k != "steps"})
+            assert isinstance(fields.get("steps", 1), int)
+
+
+def test_an_environments_step_budget_is_the_default_steps():
+    from pgax.cli import parse_train
+
+    assert presets.steps_for("Pendulum-v1", "trpo") == 500_000
+    assert presets.steps_for("Pendulum-v1", "trpo", "none") == presets.DEFAULT_STEPS
+    assert presets.steps_for("CartPole-v1", "ppo") == presets.DEFAULT_STEPS
+    assert parse_train(["trpo", "--env", "Pendulum-v1"])[1].steps == 500_000
+    assert parse_train(["trpo", "--env", "Pendulum-v1", "--steps", "1e5"])[1].steps == 100_000
+    assert parse_train(["trpo", "--env", "Pendulum-v1", "--preset", "none"])[1].steps == \
+        presets.DEFAULT_STEPS
+
+
+# The return each environment documents (BENCHMARKS.md, benchmarks/presets.py): Gymnasium's
+# reward thresholds (MountainCar-v0's −110 loosened to −130), Pendulum-v1's −250, well above
+# random on Breakout-MinAtar (0.37), bsuite's memory chain nearly always right (max 1).
+DOCUMENTED_RETURN = {"Pendulum-v1": -250.0, "MountainCar-v0": -130.0,
+                     "MountainCarContinuous-v0": 90.0, "Breakout-MinAtar": 10.0,
+                     "MemoryChain": 0.9}
+
+SHIPPED = [(env, algo) for env, algos in presets.environment_presets().items()
+           for algo in algos if env in DOCUMENTED_RETURN]
+
+
+# Too slow for a test on two cores (1M MuJoCo steps, about 10 minutes a case): measured in
+# BENCHMARKS.md (benchmarks/results/mujoco_returns.json) instead.
+MEASURED_IN_BENCHMARKS = {"HalfCheetah-v5", "Hopper-v5", "Walker2d-v5"}
+
+
+def test_every_shipped_preset_has_a_documented_return_and_a_learning_test():
+    assert set(presets.environment_presets()) <= set(DOCUMENTED_RETURN) | MEASURED_IN_BENCHMARKS
+    assert len(SHIPPED) >= 6
 
 
 @pytest.mark.learning
-def test_ppo_on_pendulum_with_no_flags_reaches_its_documented_return():
-    run = pgax.train("ppo", "Pendulum-v1", 300_000, seeds=2, progress=False)
-    assert min(run.eval_return_per_seed) >= -250  # random: about −1200; PPO defaults −580
+@pytest.mark.parametrize("env, algo", SHIPPED, ids=[f"{a}-{e}" for e, a in SHIPPED])
+def test_no_flags_reach_the_documented_return(env, algo):
+    # What `pgax train ALGO --env ID` runs with no other flag: 3 seeds, the preset's steps.
+    run = pgax.train(algo, env, presets.steps_for(env, algo), seeds=3, progress=False)
+    assert min(run.eval_return_per_seed) >= DOCUMENTED_RETURN[env], run.eval_return_per_seed

@@ -93,6 +93,25 @@ def test_pgax_eval_writes_eval_json_and_a_gif_of_the_episodes(saved_run, tmp_pat
     assert not list(tmp_path.glob(".*partial*"))  # written atomically, nothing left over
 
 
+def test_a_mujoco_agent_is_filmed_off_screen(tmp_path):
+    # MuJoCo draws through OpenGL: with no display pgax asks for EGL (MUJOCO_GL), in the
+    # process that trained the agent too. InvertedPendulum-v5's untrained episodes are short.
+    pytest.importorskip("mujoco")
+    pytest.importorskip("imageio_ffmpeg")
+    run = pgax.train("ppo", "InvertedPendulum-v5", 1024, evals=1, eval_episodes=1,
+                     progress=False, num_envs=1, rollout_length=512, minibatches=4)
+    run.save(tmp_path / "run")
+    report = pgax.evaluate(tmp_path / "run", episodes=2, video=tmp_path / "pendulum.mp4")
+    video = report["video"]
+    # InvertedPendulum-v5 pays 1 per step that does not end it (0 for the one that falls):
+    # frames are the reset's and one per step.
+    assert video["frames"] in (int(video["returns"][0]) + 1, int(video["returns"][0]) + 2)
+    import imageio.v2 as imageio
+
+    first = imageio.get_reader(tmp_path / "pendulum.mp4").get_data(0)
+    assert first.ndim == 3 and first.shape[-1] == 3 and first.std() > 0  # a real picture
+
+
 @pytest.mark.parametrize("args, message", [
     (["--episodes", "0"], "--episodes is 0"),
     (["--env", "Acrobot-v1"], "same spaces"),

@@ -431,3 +431,17 @@ def test_a_recurrent_agent_trains_through_the_host_runner():
     # The first gradient step of each update sees ratio 1: the stored ln π_old, values and
     # carries are the ones the rollout acted with, so nothing is clipped on the first pass.
     assert np.all(run.metrics["approx_kl"] < 0.05)
+
+
+def test_a_bare_gymnasium_id_runs_on_gymnasium_whatever_is_installed():
+    pytest.importorskip("envpool")
+    pytest.importorskip("mujoco")
+    from pgax.envs.host import EnvpoolEnvs, SerialEnvs, make_host
+
+    bare = make_host("HalfCheetah-v5", 1)  # envpool has this task too
+    asked = make_host("envpool:HalfCheetah-v5", 1)
+    try:
+        assert isinstance(bare, SerialEnvs) and isinstance(asked, EnvpoolEnvs)
+    finally:
+        bare.close()
+        asked.close()

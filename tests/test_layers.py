@@ -86,8 +86,8 @@ def test_the_cycle_finder_finds_a_cycle():
 
 
 LAYERS = [  # each may import only those listed after it (and anything outside pgax)
-    ("pgax.cli", "pgax.experiments"), ("pgax.api",), ("pgax.training", "pgax.presets"),
-    ("pgax.runners",), ("pgax.agents",),
+    ("pgax.cli", "pgax.experiments", "pgax.tuning", "pgax.export"), ("pgax.api",),
+    ("pgax.training", "pgax.presets"), ("pgax.runners",), ("pgax.agents",),
 ]
 
 

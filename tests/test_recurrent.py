@@ -108,7 +108,9 @@ def test_a_memoryless_policy_cannot_do_the_memory_chain_and_a_recurrent_one_can(
     # A2C: one rollout per 10-step episode, so each update sees whole episodes.
     gru_a2c = train("a2c", "MemoryChain", 60_000, core="gru", core_size=64, rollout_length=10,
                     learning_rate=3e-3, **settings)
-    memoryless = train("ppo", "MemoryChain", 50_000, rollout_length=32, **settings)
+    # core="none" named: MemoryChain's own preset gives PPO an LSTM.
+    memoryless = train("ppo", "MemoryChain", 50_000, rollout_length=32, core="none",
+                       **settings)
     assert lstm_ppo.eval_return_mean >= 0.9
     assert gru_a2c.eval_return_mean >= 0.9
     assert abs(memoryless.eval_return_mean) <= 0.6  # 32 greedy episodes: SE ≈ 0.18

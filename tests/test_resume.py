@@ -8,6 +8,8 @@ import sys
 import jax
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pgax import train
 from pgax.errors import CheckpointError, ConfigError
@@ -100,8 +102,8 @@ def test_a_checkpoint_of_another_run_is_refused_by_name(tmp_path):
     with pytest.raises(CheckpointError, match="its sweep is"):
         train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,
               sweep={"learning_rate": [1e-3]}, **dict(COMPILED, evals=1))
-    with pytest.raises(CheckpointError, match="its steps is 1024, this run's is 2048"):
-        train("ppo", "CartPole-v1", 2048, checkpoint=tmp_path, resume=True,
+    with pytest.raises(CheckpointError, match="its steps is 1024, this run's is 512"):
+        train("ppo", "CartPole-v1", 512, checkpoint=tmp_path, resume=True,
               **dict(COMPILED, evals=1))
     with pytest.raises(CheckpointError, match="its seeds is 3, this run's is 2"):
         train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,
@@ -115,6 +117,39 @@ def test_a_checkpoint_of_another_run_is_refused_by_name(tmp_path):
     with pytest.raises(CheckpointError, match="corrupt"):
         train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,
               **dict(COMPILED, evals=1))
+
+
+def test_resume_with_more_steps_extends_a_finished_run(tmp_path):
+    # Without annealing, extending 2 chunks to 4 is the 4-chunk run, bit for bit.
+    fixed = dict(COMPILED, anneal_lr=False)
+    whole = train("ppo", "CartPole-v1", 4096, **fixed)
+    train("ppo", "CartPole-v1", 2048, checkpoint=tmp_path / "a", **dict(fixed, evals=2))
+    extended = train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path / "a", resume=True,
+                     **dict(fixed, evals=2))
+    assert list(extended.eval_steps) == list(whole.eval_steps) == [1024, 2048, 3072, 4096]
+    assert _leaves_equal(whole.final_state, extended.final_state)
+    np.testing.assert_array_equal(whole.eval_returns, extended.eval_returns)
+    assert progress_of(tmp_path / "a" / "checkpoint.safetensors")["finished"]
+
+    # Annealed: the step size is stretched over the new total, α₀(1 − t/T_new), so the
+    # extension continues from α₀/2 rather than from 0.
+    train("ppo", "CartPole-v1", 2048, checkpoint=tmp_path / "b", **dict(COMPILED, evals=2))
+    before = checkpointed_state(tmp_path / "b")
+    longer = train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path / "b", resume=True,
+                   **dict(COMPILED, evals=2))
+    old_total = np.asarray(before.agent.hyper["total_updates"])
+    new_total = np.asarray(longer.final_state.agent.hyper["total_updates"])
+    np.testing.assert_array_equal(new_total, 2 * old_total)
+    np.testing.assert_array_equal(np.asarray(longer.final_state.agent.updates), new_total)
+    assert not _leaves_equal(before.agent.params, longer.final_state.agent.params)
+    assert list(longer.eval_steps) == [1024, 2048, 3072, 4096]
+    cut = tmp_path / "c"
+    with pytest.raises(Interrupted):
+        train("ppo", "CartPole-v1", 4096, checkpoint=cut, on_eval=_stop_after(1),
+              **dict(COMPILED, evals=2))
+    with pytest.raises(CheckpointError, match="unfinished run of 4096 steps"):
+        train("ppo", "CartPole-v1", 8192, checkpoint=cut, resume=True,
+              **dict(COMPILED, evals=2))
 
 
 HOST = dict(seeds=2, evals=4, eval_episodes=3, progress=False, num_envs=4, rollout_length=32)
@@ -206,3 +241,55 @@ def test_atomic_writes_replace_whole_files_with_the_usual_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask  # not mkstemp's 0600
+
+
+def test_a_checkpoint_whose_bytes_changed_is_refused_by_its_checksum(tmp_path):
+    from pgax.io.checkpoint import save_agent_state
+
+    path = tmp_path / "agent.safetensors"
+    state = {"params": {"w": np.arange(6.0, dtype=np.float32)}, "other": np.ones(2)}
+    save_agent_state(path, state, {"algo": "ppo"})
+    data = bytearray(path.read_bytes())
+    data[-3] ^= 0x40  # an exponent bit of the last float: still a well-formed file
+    path.write_bytes(bytes(data))
+    from pgax.io.checkpoint import load_agent_state
+
+    with pytest.raises(CheckpointError, match="fails its checksum"):
+        load_agent_state(path, state)
+    nan = {"params": {"w": np.array([0.0, np.nan, 1, 2, 3, 4], np.float32)}, "other": np.ones(2)}
+    save_agent_state(path, nan, {"algo": "ppo"})
+    with pytest.raises(CheckpointError, match="'params/w' holds NaN or infinite values"):
+        load_agent_state(path, state)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_any_flipped_byte_is_refused_or_cannot_matter(tmp_path_factory, data):
+    # Every mutation of a training checkpoint is either refused with a CheckpointError or
+    # (a byte of the header's padding, say) loads exactly what was saved.
+    from pgax.io.checkpoint import load_training_state, save_training_state
+
+    path = tmp_path_factory.mktemp("flip") / "checkpoint.safetensors"
+    state = {"params": {"w": np.linspace(-1, 1, 8, dtype=np.float32)},
+             "opt_state": {"mu": np.full(8, 0.5, np.float32)}, "steps": np.array(7)}
+    history = {"eval_steps": np.array([128, 256]), "eval_returns": np.ones((2, 3, 4))}
+    identity = {"algo": "ppo", "steps": 256}
+    save_training_state(path, {"state": state}, history, {"identity": identity,
+                                                          "progress": {"chunks": 2}})
+    original = bytearray(path.read_bytes())
+    position = data.draw(st.integers(0, len(original) - 1))
+    bit = data.draw(st.integers(0, 7))
+    mutated = bytearray(original)
+    mutated[position] ^= 1 << bit
+    path.write_bytes(bytes(mutated))
+    try:
+        states, loaded_history, _ = load_training_state(path, {"state": state}, identity)
+    except CheckpointError:
+        return
+    for name, value in {"w": states["state"]["params"]["w"],
+                        "mu": states["state"]["opt_state"]["mu"]}.items():
+        want = state["params"]["w"] if name == "w" else state["opt_state"]["mu"]
+        np.testing.assert_array_equal(np.asarray(value), want)
+    assert int(np.asarray(states["state"]["steps"])) == 7
+    np.testing.assert_array_equal(loaded_history["eval_returns"], history["eval_returns"])
+    np.testing.assert_array_equal(loaded_history["eval_steps"], history["eval_steps"])

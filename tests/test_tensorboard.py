@@ -35,3 +35,31 @@ def test_a_host_run_logs_as_a_compiled_one_does(tmp_path):
     assert [s for s, _ in scalars["eval/return_mean"]] == [256, 512]
     np.testing.assert_allclose([v for _, v in scalars["eval/return_run_1"]],
                                run.eval_returns[:, 1].mean(axis=1), rtol=1e-6)
+
+
+def test_a_resumed_run_holds_every_evaluation_exactly_once(tmp_path):
+    # Interrupted after the checkpoint of the second evaluation and before TensorBoard saw
+    # it (the checkpoint is written first): the resumed run's events still have every point.
+    small = dict(evals=4, eval_episodes=2, progress=False, num_envs=4, rollout_length=32,
+                 checkpoint=tmp_path, tensorboard=tmp_path / "tb")
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def stop_at_second(steps, returns):
+        seen.append(steps)
+        if len(seen) == 2:
+            raise Stop
+
+    with pytest.raises(Stop):
+        train("ppo", "CartPole-v1", 4096, on_eval=stop_at_second, **small)
+    assert [s for s, _ in read_scalars(tmp_path / "tb")["eval/return_mean"]] == [1024]
+    run = train("ppo", "CartPole-v1", 4096, resume=True, **small)
+    scalars = read_scalars(tmp_path / "tb")
+    points = scalars["eval/return_mean"]
+    assert [s for s, _ in points] == [1024, 2048, 3072, 4096]
+    np.testing.assert_allclose([v for _, v in points], run.eval_returns.mean(axis=(1, 2)),
+                               rtol=1e-6)
+    iterations = [s for s, _ in scalars["train/policy_loss"]]
+    assert iterations == sorted(set(iterations)) and len(iterations) == 32  # each once

@@ -30,9 +30,10 @@ if TYPE_CHECKING:
     from pgax import agents, core, env_ids, envs, learners, mdp, nets, process, runners
     from pgax.api import Run, load_agent, train
     from pgax.process import configure as configure_process
+    from pgax.tuning import tune
 
-_SUBMODULES = ("agents", "api", "core", "env_ids", "envs", "experiments", "io", "learners", "mdp",
-               "nets", "presets", "process", "runners", "training")
+_SUBMODULES = ("agents", "api", "core", "env_ids", "envs", "experiments", "export", "io",
+               "learners", "mdp", "nets", "presets", "process", "runners", "training", "tuning")
 _FROM_API = ("Run", "evaluate", "load_agent", "train")
 
 try:
@@ -42,7 +43,7 @@ except PackageNotFoundError:  # running from a source tree that was never instal
 
 __all__ = ["CheckpointError", "ConfigError", "Run", "TrainingError", "__version__", "agents",
            "configure_process", "core", "env_ids", "envs", "errors", "evaluate", "learners",
-           "load_agent", "mdp", "nets", "process", "runners", "train"]
+           "load_agent", "mdp", "nets", "process", "runners", "train", "tune"]
 
 
 def __getattr__(name: str):
@@ -50,6 +51,8 @@ def __getattr__(name: str):
         return importlib.import_module(f"pgax.{name}")
     if name in _FROM_API:
         return getattr(importlib.import_module("pgax.api"), name)
+    if name == "tune":
+        return importlib.import_module("pgax.tuning").tune
     if name == "configure_process":
         return importlib.import_module("pgax.process").configure
     raise AttributeError(f"module 'pgax' has no attribute {name!r}")

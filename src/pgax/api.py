@@ -14,6 +14,7 @@ the `pgax` command does.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 
@@ -27,11 +28,14 @@ from pgax.errors import ConfigError
 from pgax.training import callbacks as cb
 from pgax.training import setup
 from pgax.training.results import Run
+from pgax.training.schedule import Schedule
 from pgax.training.schedule import schedule as make_schedule
 from pgax.training.setup import check_counts, check_sweep, host_env_name, training_runner
 from pgax.training.trainer import CHECKPOINT_NAME, Trainer, refuse_to_overwrite
 
-__all__ = ["CHECKPOINT_NAME", "Run", "load_agent", "make_runner", "train"]
+__all__ = ["CHECKPOINT_NAME", "MAX_STEPS", "Run", "load_agent", "make_runner", "train"]
+
+MAX_STEPS = 2**31 - 1  # the compiled loop's counters are int32
 
 
 def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=None,
@@ -40,7 +44,8 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
           greedy_eval: bool = True, initial_params=None, reference_params=None,
           preset: str | None = None, vectorization: str = "serial", checkpoint=None,
           resume: bool = False, tensorboard=None, actors: int | None = None,
-          address: str | None = None, **overrides) -> Run:
+          address: str | None = None, stop_on_divergence: bool = True,
+          overwrite: bool = False, **overrides) -> Run:
     """Train `algo` (any name in `pgax.agents.algorithms()`) on `env` for `steps` environment
     steps per run; returns a `Run`.
 
@@ -67,16 +72,26 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     directory) gets TensorBoard event files as training goes. `actors=N` runs an algorithm
     with a distributed form (impala) as N Ray actors and one learner, on an embedded local
     Ray instance, or on the cluster at `address` ("auto", "HOST:PORT";
-    pgax.runners.distributed).
+    pgax.runners.distributed). A loss that becomes NaN stops training with a TrainingError,
+    unless `stop_on_divergence=False` (every run goes on; `run.metrics` shows which diverged).
     """
     started = time.perf_counter()
     check_counts(seeds=seeds, evals=evals, eval_episodes=eval_episodes)
+    if stop_at_return is not None and (isinstance(stop_at_return, bool) or not isinstance(
+            stop_at_return, int | float) or not math.isfinite(stop_at_return)):
+        raise ConfigError(f"stop_at_return is {stop_at_return!r}; it must be a finite number "
+                          "(a mean evaluation return), or None.")
+    if isinstance(steps, int) and not isinstance(steps, bool) and steps > MAX_STEPS:
+        raise ConfigError(f"steps is {steps:.3g}; pgax counts steps and updates in 32-bit "
+                          f"integers, so it must be at most {MAX_STEPS:,} per run.")
     if resume and checkpoint is None:
         raise ConfigError("resume=True needs checkpoint=DIR, the directory a run checkpointed "
                           "into.")
+    if checkpoint is not None:
+        check_output_directory(checkpoint, "checkpoint")
     checkpoint_path = None if checkpoint is None else Path(checkpoint) / CHECKPOINT_NAME
     if not resume:
-        refuse_to_overwrite(checkpoint_path)
+        refuse_to_overwrite(checkpoint_path, overwrite)
     if config is None:
         config = make_config(algo, **presets.overrides_for(env, algo, preset, overrides))
     elif overrides:
@@ -87,6 +102,10 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                           f"{config.name!r}.")
     sweep = check_sweep(sweep, config)
     plan = make_schedule(steps, evals, config.steps_per_iteration)
+    extended_from = extension_of(checkpoint_path, steps, config) if resume else None
+    if extended_from is not None:  # the finished run's chunks, and more of the same length
+        plan = Schedule(extended_from.chunk, math.ceil(plan.iterations / extended_from.chunk),
+                        plan.steps_per_iteration)
     runner = training_runner(env, config, plan, seeds=seeds, seed=seed, sweep=sweep,
                              eval_episodes=eval_episodes, greedy_eval=greedy_eval,
                              initial_params=initial_params, reference_params=reference_params,
@@ -102,10 +121,11 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     chosen += [cb.ProgressBar(f"{algo} {runner.env_name}")] if progress else []
     chosen += [cb.TensorBoard(tensorboard)] if tensorboard is not None else []
     chosen += [cb.Checkpoint(checkpoint_path)] if checkpoint_path is not None else []
-    trainer = Trainer(runner, plan, identity, [*chosen, *callbacks], started)
+    trainer = Trainer(runner, plan, identity, [*chosen, *callbacks], started,
+                      stop_on_divergence=stop_on_divergence)
     try:
         if resume:
-            trainer.resume(checkpoint_path)
+            trainer.resume(checkpoint_path, extended_from)
         history = trainer.fit()
     finally:
         runner.close()
@@ -122,6 +142,58 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
                    eval_episodes=eval_episodes, greedy_eval=greedy_eval,
                    stop_at_return=stop_at_return, vectorization=vectorization,
                    actors=actors, address=address))
+
+
+def check_output_directory(directory, name: str = "out") -> None:
+    """`directory` must be a directory pgax can write in, or one it can make, checked before
+    anything is compiled: not a file, not an empty name, not read-only."""
+    import os
+    import tempfile
+
+    if str(directory) == "":
+        raise ConfigError(f"{name} is empty; give a directory to write the run to.")
+    path = Path(directory)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{name} is {path}, which is a file; give a directory.")
+    existing = path.absolute()
+    while not existing.exists():  # nothing is made here: a later refusal leaves no trace
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ConfigError(f"{name} is {path}, but {existing} is a file; give a directory.")
+    try:
+        descriptor, probe = tempfile.mkstemp(prefix=".pgax-write-test-", dir=existing)
+        os.close(descriptor)
+        os.unlink(probe)
+    except OSError as error:
+        reason = error.strerror or str(error)
+        raise ConfigError(f"{name} is {path}, where pgax cannot write ({reason}); give a "
+                          "writable directory.") from error
+
+
+def extension_of(checkpoint_path, steps: int, config) -> Schedule | None:
+    """The schedule of the finished run in `checkpoint_path` when `steps` asks for more than
+    it did (resume then extends it), else None (resume carries on or refuses as usual)."""
+    from pgax.errors import CheckpointError
+    from pgax.io.checkpoint import TRAINING_FORMAT, read_metadata
+
+    if checkpoint_path is None or not Path(checkpoint_path).is_file():
+        return None
+    try:
+        saved = read_metadata(checkpoint_path, TRAINING_FORMAT)
+        identity, progress = saved["identity"], saved["progress"]
+        before = int(identity["steps"])
+        chunk, iterations = int(identity["chunk"]), int(identity["iterations"])
+    except (CheckpointError, KeyError, TypeError, ValueError):
+        return None  # resume names what is wrong with it
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= before:
+        return None
+    if not progress.get("finished"):
+        raise CheckpointError(
+            f"{checkpoint_path} holds an unfinished run of {before} steps; resume it with "
+            f"steps={before} first, then extend the finished run to {steps}.")
+    if config.steps_per_iteration * iterations < before:
+        return None
+    return Schedule(chunk, math.ceil(iterations / chunk), config.steps_per_iteration)
 
 
 def make_runner(algo: str, env, config=None, **overrides):

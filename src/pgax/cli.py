@@ -28,6 +28,36 @@ from pgax.errors import ConfigError, PgaxError
 from pgax.io.files import write_atomic
 
 
+def reflow(text: str) -> str:
+    """Help text as paragraphs: a docstring's lines joined with spaces, its indentation and
+    single line breaks dropped, blank lines and list items ('- ', '1. ') kept."""
+    import inspect
+
+    paragraphs = re.split(r"\n\s*\n", inspect.cleandoc(text))
+    out = []
+    for paragraph in paragraphs:
+        merged: list[str] = []
+        for line in paragraph.split("\n"):
+            line = line.strip()
+            if merged and not re.match(r"([-*•]|\d+[.)])\s", line):
+                merged[-1] += " " + line
+            else:
+                merged.append(line)
+        out.append("\n".join(merged))
+    return "\n\n".join(out)
+
+
+def use_reflowed_help() -> None:
+    """Have tyro reflow docstrings with `reflow`. tyro 1.0 keeps a line break before every
+    continuation line that is indented or starts with a digit, which wraps help text
+    mid-sentence; its one function for this is replaced (where it exists)."""
+    from tyro import _strings
+
+    if getattr(_strings, "remove_single_line_breaks", None) is not reflow and hasattr(
+            _strings, "remove_single_line_breaks"):
+        _strings.remove_single_line_breaks = reflow
+
+
 def whole_number(text: str) -> int:
     """An integer written as 300000, 300_000, 3e5 or 1e6 (a whole number, not 2.5e5...)."""
     try:
@@ -59,7 +89,8 @@ class TrainOptions:
     vectorization: Literal["serial", "sync", "async"] = "serial"
     """host environments: an in-process loop, Gymnasium's SyncVectorEnv, or AsyncVectorEnv"""
     steps: Steps = 300_000
-    """environment steps per seed (3e5 and 300_000 are accepted)"""
+    """environment steps per seed (3e5 and 300_000 are accepted); the default is the
+    environment's preset budget where it has one, else 300,000"""
     seeds: int | None = None
     """independent runs: vmapped in one compiled program, or in turn on the host (None: 3,
     or 1 with --actors, whose run is one learner)"""
@@ -68,10 +99,14 @@ class TrainOptions:
     out: Path | None = None
     """output directory (default: runs/ALGO-ENV); checkpoint.safetensors is written there
     after every evaluation"""
+    overwrite: bool = False
+    """replace a finished run in --out (its checkpoint, results and TensorBoard events);
+    without it such a run is refused"""
     resume: bool = False
     """carry on from --out's checkpoint.safetensors, with the same arguments: a compiled run
     ends exactly as an uninterrupted one; a host run keeps its agents and step count and
-    starts fresh episodes"""
+    starts fresh episodes; with a larger --steps, a finished run is extended (an annealed
+    step size stretched over the new total)"""
     tensorboard: bool = True
     """write TensorBoard event files to --out/tensorboard as training goes
     (tensorboard --logdir DIR)"""
@@ -85,6 +120,11 @@ class TrainOptions:
     """stop at the first evaluation whose mean return over seeds reaches this"""
     progress: bool = True
     """show a progress bar"""
+    wandb: bool = False
+    """also send the metrics and config to Weights & Biases (pip install 'pgax[wandb]';
+    WANDB_MODE=offline keeps them on disk under --out)"""
+    wandb_project: str = "pgax"
+    """the W&B project of --wandb"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,22 +144,67 @@ class DistributedOptions:
     """join this Ray cluster ('auto', or HOST:PORT) instead of starting a local instance"""
 
 
-def train_command(algo: str, defaults=None) -> type:
-    """The dataclass `pgax train ALGO` parses: TrainOptions and ALGO's config (flat flags)."""
+def train_command(algo: str, options=None) -> type:
+    """The dataclass `pgax train ALGO` parses: TrainOptions and ALGO's config (flat flags);
+    with `options` (TuneOptions), that of `pgax tune ALGO`."""
     from pgax.agents import ActorCriticAgent, get
 
     algorithm = get(algo)
-    bases = (TrainOptions,)
-    if algorithm.agent.with_reference is not ActorCriticAgent.with_reference:
+    bases = (options or TrainOptions,)
+    if options is None and algorithm.agent.with_reference is not \
+            ActorCriticAgent.with_reference:
         bases = (*bases, ReferenceOption)
-    if algorithm.config.DISTRIBUTED:
+    if options is None and algorithm.config.DISTRIBUTED:
         bases = (*bases, DistributedOptions)
     config_type = Annotated[algorithm.config, tyro.conf.OmitArgPrefixes,
                             tyro.conf.arg(name="hyper-parameters")]
     return dataclasses.make_dataclass(
-        f"train_{algo}", [("config", config_type, dataclasses.field(
+        f"{'train' if options is None else 'tune'}_{algo}", [("config", config_type,
+                                                              dataclasses.field(
             default_factory=algorithm.config))],
         bases=tuple(reversed(bases)), frozen=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneOptions:
+    """What a hyper-parameter search does; ALGO's flags below fix what it does not search."""
+
+    env: str = "CartPole-v1"
+    """environment id, as for pgax train: trials on a JAX environment run as lanes of one
+    vmapped program, on a Gymnasium/envpool one after another"""
+    preset: Literal["auto", "classic", "mujoco", "atari", "minatar", "none"] = "auto"
+    """published hyper-parameters of a family under the flags given here (as pgax train)"""
+    trials: int = 32
+    """trials to finish (completed, pruned or diverged), counting those of a resumed study"""
+    batch: int = 8
+    """trials proposed at a time, and trained as one vmapped program on a JAX environment"""
+    steps: Steps = 300_000
+    """environment steps per trial (and per seed)"""
+    seeds: int = 1
+    """runs per trial; its value is the mean of their last evaluations"""
+    seed: int = 0
+    """seed of the sampler and of the trials' keys"""
+    evals: int = 10
+    """evaluations per trial: the points at which the pruner may stop it"""
+    eval_episodes: int = 16
+    """evaluation episodes per seed at each evaluation"""
+    space: tuple[str, ...] = ()
+    """searched hyper-parameters as NAME=SPEC (repeat or separate by spaces), SPEC being
+    log:LOW:HIGH, LOW:HIGH, int:LOW:HIGH or A,B,C (64x64 for hidden sizes); default:
+    learning_rate, gamma, gae_lambda, entropy_coef and value_coef, as far as ALGO has them"""
+    sampler: Literal["tpe", "random"] = "tpe"
+    """Optuna's sampler: TPE (multivariate, constant liar) or random search"""
+    pruner: Literal["median", "none"] = "median"
+    """stop trials below the median of earlier trials at the same evaluation, or none"""
+    timeout: float | None = None
+    """start no new batch after this many seconds"""
+    out: Path | None = None
+    """output directory (default: runs/tune-ALGO-ENV): study.db, trials.csv, tune.json,
+    tune.png, best_config.yaml; the same command again resumes the study"""
+    vectorization: Literal["serial", "sync", "async"] = "serial"
+    """host environments: an in-process loop, Gymnasium's SyncVectorEnv, or AsyncVectorEnv"""
+    progress: bool = True
+    """print a line after every batch"""
 
 
 def train_out(algo: str, options) -> Path:
@@ -166,13 +251,22 @@ def run_train(algo: str, options) -> dict:
         extra["reference_params"] = _reference_params(options.reference)
     if getattr(options, "actors", None) is not None or getattr(options, "address", None):
         extra.update(actors=options.actors, address=options.address)
+    callbacks = [MetricsCSV(out / "metrics.csv")]
+    if options.wandb:
+        from pgax.training import WandB
+        from pgax.training.results import describe_run
+
+        described = describe_run(algo, options.config, env=options.env, steps=options.steps,
+                                 seeds=seeds_of(options), seed=options.seed,
+                                 evals=options.evals, eval_episodes=options.eval_episodes)
+        callbacks.append(WandB(options.wandb_project, out.name, described, out))
     run = train(algo, options.env, options.steps, seeds_of(options), seed=options.seed,
                 evals=options.evals, eval_episodes=options.eval_episodes,
                 greedy_eval=options.greedy_eval, stop_at_return=options.stop_at_return,
                 config=options.config, vectorization=options.vectorization, checkpoint=out,
-                resume=options.resume,
+                resume=options.resume, overwrite=options.overwrite,
                 tensorboard=out / "tensorboard" if options.tensorboard else None,
-                callbacks=[MetricsCSV(out / "metrics.csv")], progress=options.progress,
+                callbacks=callbacks, progress=options.progress,
                 **extra)
     run.save(out)
     summary = run.summary()
@@ -256,6 +350,14 @@ class Experiment:
             raise ConfigError(f"--runs is {self.runs}; it must be an integer >= 2.")
 
 
+def check_counts_of(options, *names) -> None:
+    """Each of `names` of `options` must be an integer >= 1; ConfigError names its flag."""
+    for name in names:
+        value = getattr(options, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"{flag(name)} is {value!r}; it must be an integer >= 1.")
+
+
 @dataclasses.dataclass(frozen=True)
 class Eval:
     """Evaluate a saved agent: fresh episodes on the environment it trained on (or on
@@ -285,11 +387,7 @@ class Eval:
     def __post_init__(self):
         if not validating():
             return
-        for name in ("episodes", "video_episodes"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ConfigError(f"--{name.replace('_', '-')} is {value!r}; it must be an "
-                                  "integer >= 1.")
+        check_counts_of(self, "episodes", "video_episodes")
 
 
 def run_eval(config: Eval) -> dict:
@@ -370,9 +468,10 @@ def run_check_env(config: CheckEnv) -> int:
 @dataclasses.dataclass(frozen=True)
 class Compare:
     """Compare runs: the final return's IQM, median and mean over each group's runs with 95 %
-    bootstrap intervals (Agarwal et al. 2021), and their learning curves on one figure. Runs
-    are grouped by algorithm, environment and sweep value; writes compare.json and
-    compare.png to --out and prints the table."""
+    bootstrap intervals (Agarwal et al. 2021), the probability of improvement between every
+    two groups of one environment, and their learning curves on one figure. Runs are grouped
+    by algorithm, environment and sweep value; writes compare.json and compare.png to --out
+    and prints the tables."""
 
     runs: tyro.conf.Positional[tuple[Path, ...]]
     """run directories (pgax train's --out)"""
@@ -395,8 +494,10 @@ def run_compare(config: Compare) -> dict:
     from rich.console import Console
     from rich.table import Table
 
+    from pgax.api import check_output_directory
     from pgax.training.compare import STATISTICS, compare
 
+    check_output_directory(config.out, "--out")
     report = compare(config.runs, config.out, config.samples, config.seed)
     table = Table(title="final evaluation return over runs (95 % bootstrap intervals)")
     table.add_column("group")
@@ -409,14 +510,79 @@ def run_compare(config: Compare) -> dict:
             for n in STATISTICS))
     console = Console()
     console.print(table)
+    if report["probability_of_improvement"]:
+        pairs = Table(title="probability of improvement P(X > Y) over runs (95 % intervals)")
+        for column in ("X", "Y", "P(X > Y)"):
+            pairs.add_column(column, justify="right" if column.startswith("P") else "left")
+        for row in report["probability_of_improvement"]:
+            pairs.add_row(row["group"], row["over"], f"{row['estimate']:.2f} "
+                          f"[{row['low']:.2f}, {row['high']:.2f}]")
+        console.print(pairs)
     console.print(f"wrote {config.out / 'compare.json'} and {config.out / 'compare.png'}")
     return report
 
 
+@dataclasses.dataclass(frozen=True)
+class Export:
+    """Export a trained run as a Hugging Face Hub model folder: agent.safetensors,
+    config.yaml, results.json, eval.json (fresh episodes), a replay video and README.md, a
+    model card with the metrics, the hyper-parameters and how to load it (pgax.load_agent
+    reads the folder); --push uploads it."""
+
+    run: tyro.conf.Positional[Path]
+    """a run directory (pgax train's --out)"""
+    out: tyro.conf.Positional[Path]
+    """the folder to write"""
+    episodes: int = 16
+    """evaluation episodes for the card's metrics"""
+    video: bool = True
+    """render a replay (replay.mp4, or replay.gif without imageio-ffmpeg) where Gymnasium
+    can draw the environment"""
+    video_episodes: int = 1
+    """episodes in the replay"""
+    seed: int = 0
+    """seed of the evaluation episodes"""
+    overwrite: bool = False
+    """replace the files of a folder that is not empty"""
+    push: str | None = None
+    """upload the folder to this Hub model repository (USER/NAME) with huggingface_hub
+    (pip install 'pgax[hub]'; the token of hf auth login or HF_TOKEN)"""
+    private: bool = False
+    """make a repository that --push creates private"""
+
+    def __post_init__(self):
+        if not validating():
+            return
+        check_counts_of(self, "episodes", "video_episodes")
+
+
+def run_export(config: Export) -> dict:
+    from rich.console import Console
+
+    from pgax.export import export, push
+
+    written = export(config.run, config.out, episodes=config.episodes, video=config.video,
+                     video_episodes=config.video_episodes, seed=config.seed,
+                     overwrite=config.overwrite)
+    console = Console()
+    report = written["eval"]
+    console.print(f"wrote {config.out}: {', '.join(written['files'])}; {report['episodes']} "
+                  f"episodes: {report['return_mean']:.1f} ± {report['return_std']:.1f}")
+    if written["video_note"]:
+        console.print(f"no replay video: {written['video_note']}")
+    if config.push is not None:
+        url = push(config.out, config.push, config.private)
+        console.print(f"pushed to {url}")
+        written["url"] = url
+    return written
+
+
 def run_experiment(config: Experiment) -> dict:
     from pgax import experiments
+    from pgax.api import check_output_directory
 
     out = config.out if config.out is not None else Path("runs") / config.name
+    check_output_directory(out, "--out")  # before the computing, not after it
     return experiments.run(config.name, runs=config.runs, out=out, seed=config.seed)
 
 
@@ -547,7 +713,7 @@ def flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
-FLAG_OF = {"reference_params": "--reference"}  # Python arguments with a flag of another name
+FLAG_OF = {"reference_params": "--reference", "checkpoint": "--out"}  # Python name → flag
 
 
 def name_flags(message: str, fields) -> str:
@@ -571,12 +737,24 @@ def _preset_defaults(algo: str, rest: list[str]):
     from pgax import presets
     from pgax.agents import make_config
 
+    env, preset = _env_and_preset(rest)
+    return make_config(algo, **presets.overrides_for(env, algo, preset, {}))
+
+
+def _preset_steps(algo: str, rest: list[str]) -> int:
+    """The default --steps for the --env and --preset in `rest`: the environment's budget."""
+    from pgax import presets
+
+    env, preset = _env_and_preset(rest)
+    return presets.steps_for(env, algo, preset)
+
+
+def _env_and_preset(rest: list[str]) -> tuple[str, str | None]:
     peek = argparse.ArgumentParser(add_help=False)
     peek.add_argument("--env", default=TrainOptions.env)
     peek.add_argument("--preset", default=TrainOptions.preset)
     known, _ = peek.parse_known_args(rest)
-    preset = None if known.preset == "auto" else known.preset
-    return make_config(algo, **presets.overrides_for(known.env, algo, preset, {}))
+    return known.env, None if known.preset == "auto" else known.preset
 
 
 def _train_help() -> str:
@@ -627,6 +805,7 @@ def parse_train(argv: list[str]):
     if algo not in algorithms():
         raise ConfigError(f"algorithm {algo!r} is not known; choose one of "
                           f"{', '.join(algorithms())}.")
+    refuse_empty_out(rest)
     distributed_flags = [a for a in rest if a.split("=")[0] in ("--actors", "--address")]
     if distributed_flags and not algorithms()[algo].config.DISTRIBUTED:
         able = [name for name, a in algorithms().items() if a.config.DISTRIBUTED]
@@ -634,11 +813,13 @@ def parse_train(argv: list[str]):
                           f"and learner on Ray; {algo} has none; use one of {', '.join(able)}.")
     command = train_command(algo)
     if base is None:
-        default = command(config=_preset_defaults(algo, rest))
+        default = command(config=_preset_defaults(algo, rest),
+                          steps=_preset_steps(algo, rest))
     else:  # the file's resolved config: no preset is applied over it
         from pgax.agents import config_from_dict
 
-        names = {f.name for f in dataclasses.fields(command)} - {"config", "out", "resume"}
+        names = {f.name for f in dataclasses.fields(command)} - {"config", "out", "resume",
+                                                                  "overwrite"}
         default = command(config=config_from_dict(algo, base["config"]),
                           **{k: v for k, v in base.items() if k in names and k != "sweep"})
     with validation_deferred():  # checked below, so that an error names its flag
@@ -650,6 +831,76 @@ def parse_train(argv: list[str]):
     return algo, validated(options)
 
 
+def refuse_empty_out(rest: list[str]) -> None:
+    """`--out ""` (which a Path would read as the current directory) is refused."""
+    for index, argument in enumerate(rest):
+        if argument == "--out=" or (argument == "--out" and index + 1 < len(rest)
+                                    and rest[index + 1] == ""):
+            raise ConfigError("--out is empty; give a directory to write the run to.")
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (what schedulers and preemptible machines send), handled as Ctrl-C is."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated
+
+
+def parse_tune(argv: list[str]):
+    """(algo, options) of `pgax tune ALGO ...`'s arguments (ALGO first), every field checked."""
+    from pgax.agents import algorithms
+
+    algo, rest = argv[0], argv[1:]
+    if algo not in algorithms():
+        raise ConfigError(f"algorithm {algo!r} is not known; choose one of "
+                          f"{', '.join(algorithms())}.")
+    command = train_command(algo, TuneOptions)
+    with validation_deferred():
+        options = tyro.cli(command, args=rest, prog=f"pgax tune {algo}",
+                           default=command(config=_preset_defaults(algo, rest)),
+                           description=f"Search {algo}'s hyper-parameters with Optuna on --env "
+                           "(pgax.tune). Writes study.db, trials.csv, tune.json, tune.png and "
+                           "best_config.yaml (pgax train --config trains it) to --out.")
+    return algo, validated(options)
+
+
+def run_tune(algo: str, options) -> dict:
+    from rich.console import Console
+    from rich.table import Table
+
+    from pgax.tuning import default_out, tune
+
+    out = options.out if options.out is not None else default_out(algo, options.env)
+    from pgax.api import check_output_directory
+
+    check_output_directory(out, "--out")
+    report = tune(algo, options.env, options.trials, batch=options.batch, steps=options.steps,
+                  seeds=options.seeds, seed=options.seed, evals=options.evals,
+                  eval_episodes=options.eval_episodes,
+                  space=list(options.space) if options.space else None,
+                  sampler=options.sampler, pruner=options.pruner, out=out,
+                  timeout=options.timeout, config=options.config,
+                  progress=options.progress, vectorization=options.vectorization)
+    console = Console()
+    if report["best_params"] is None:
+        console.print(f"no trial completed; see {out / 'trials.csv'}")
+        return report
+    table = Table(title=f"best trial: {report['best_trial']} of {report['finished']}, "
+                        f"return {report['best_value']:.1f}")
+    table.add_column("hyper-parameter")
+    table.add_column("value", justify="right")
+    for name, value in report["best_params"].items():
+        table.add_row(name, f"{value:.4g}" if isinstance(value, float) else str(value))
+    console.print(table)
+    console.print(f"{report['complete']} complete, {report['pruned']} pruned, "
+                  f"{report['diverged']} diverged; {report['trials_per_hour']:,.0f} trials/hour "
+                  f"this session. Wrote {out}/study.db, trials.csv, tune.json, tune.png, "
+                  "best_config.yaml.")
+    print(f"confirm with: pgax train --config {out}/best_config.yaml")
+    return report
+
+
 TOP_HELP = """usage: pgax COMMAND [ARGS]   (pgax COMMAND --help for its flags)
 
 pgax: policy-gradient and actor-critic reinforcement learning on JAX.
@@ -658,6 +909,8 @@ commands:
   train ALGO       train an agent on an environment (pgax train --help lists the algorithms)
   eval RUN         episodes, statistics and a video of a trained agent (eval.json)
   compare RUN ...  final-return IQM / median / mean with bootstrap intervals, learning curves
+  tune ALGO        search hyper-parameters with Optuna, a vmapped batch of trials at a time
+  export RUN DIR   a Hugging Face Hub model folder (card, agent, config, video); --push
   check-env ID     check a Gymnasium environment (or module:factory) before training on it
   experiment NAME  reproduce a figure of the lecture or the textbook
   solve            solve a lecture problem exactly with the exact policy gradient
@@ -670,6 +923,14 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = list(sys.argv[1:] if argv is None else argv)
     algo, options, fields = None, None, ()
+    use_reflowed_help()
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        previous_sigterm = signal.signal(signal.SIGTERM, _on_sigterm)
+    else:
+        previous_sigterm = None
     try:
         if argv in ([], ["-h"], ["--help"]):
             print(TOP_HELP, file=sys.stdout if argv else sys.stderr)
@@ -694,16 +955,36 @@ def main(argv: list[str] | None = None) -> int:
             choose_xla_cores(algo, options)
             run_train(algo, options)
             return 0
+        if argv[:1] == ["tune"]:
+            if len(argv) < 2 or argv[1] in ("-h", "--help"):
+                print("usage: pgax tune ALGO [--env ID] [--trials N] [--space NAME=SPEC ...] "
+                      "[flags]\n\n'pgax tune ALGO --help' lists the flags; algorithms: "
+                      f"{', '.join(algorithms())}.", file=sys.stdout if len(argv) >= 2 else
+                      sys.stderr)
+                if len(argv) >= 2:
+                    return 0
+                raise ConfigError("pgax tune needs an algorithm; choose one of "
+                                  f"{', '.join(algorithms())}.")
+            if argv[1] in algorithms():
+                fields = _fields_of_command(train_command(argv[1], TuneOptions))
+            algo, tune_options = parse_tune(argv[1:])
+            # From here on, errors name --space entries as written (NAME=SPEC), so only the
+            # search's own options are rewritten as flags.
+            fields = [f.name for f in dataclasses.fields(TuneOptions)]
+            from pgax import process
+
+            process.configure()
+            run_tune(algo, tune_options)
+            return 0
         with validation_deferred():
             config = tyro.extras.subcommand_cli_from_dict(
                 {"solve": Solve, "experiment": Experiment, "eval": Eval,
-                 "compare": Compare, "check-env": CheckEnv}, args=argv,
+                 "compare": Compare, "check-env": CheckEnv, "export": Export}, args=argv,
                 prog="pgax",
                 description="pgax: policy-gradient and actor-critic reinforcement learning on "
                 "JAX. Commands: train ALGO (pgax train --help lists the algorithms), eval RUN "
-                "(episodes and videos of a trained agent), compare RUN ..., check-env ID, solve, "
-                "experiment; pgax "
-                "--version.")
+                "(episodes and videos of a trained agent), compare RUN ..., tune ALGO, export RUN "
+                "DIR, check-env ID, solve, experiment; pgax --version.")
         config = validated(config)
         from pgax import process
 
@@ -716,12 +997,14 @@ def main(argv: list[str] | None = None) -> int:
             run_eval(config)
         elif isinstance(config, Compare):
             run_compare(config)
+        elif isinstance(config, Export):
+            run_export(config)
         elif isinstance(config, CheckEnv):
             return run_check_env(config)
     except PgaxError as error:
         print(f"pgax: error: {name_flags(str(error), fields)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as interrupt:
         where = ""
         if options is not None:
             out = train_out(algo, options)
@@ -729,8 +1012,13 @@ def main(argv: list[str] | None = None) -> int:
                      "carries on from it" if (out / "checkpoint.safetensors").is_file() else
                      "; no checkpoint had been written yet (the first comes with the first "
                      "evaluation)")
-        print(f"pgax: interrupted{where}.", file=sys.stderr)
-        return 130
+        terminated = isinstance(interrupt, Terminated)
+        print(f"pgax: {'terminated (SIGTERM)' if terminated else 'interrupted'}{where}.",
+              file=sys.stderr)
+        return 143 if terminated else 130
+    finally:
+        if previous_sigterm is not None:
+            signal.signal(signal.SIGTERM, previous_sigterm)
     return 0
 
 

@@ -45,12 +45,11 @@ class EnvId:
     """Where an environment comes from, and its name there.
 
     source: "pgax" (pgax.envs.REGISTRY), "gymnax" (gymnax's registry), "gymnasium" (a
-    Gymnasium id; a host runner may still step it through envpool where envpool has the
-    task), "envpool" (an "envpool:" id), "factory" (a function returning a gymnasium.Env),
+    Gymnasium id, stepped by Gymnasium), "envpool" (an "envpool:" id), "factory" (a
+    function returning a gymnasium.Env),
     "pair" (an (env, params) pair of a JAX environment). name: the id without its prefix, the
     factory's name, or the environment's `name` (else its class's name). prefixed: the id
-    named its source ("envpool:X", "gymnasium:X"), so a host runner uses that library rather
-    than choosing one (for a bare Gymnasium id it may pick envpool, where envpool has it).
+    named its source ("envpool:X", "gymnasium:X"); a bare Gymnasium id runs on Gymnasium.
     """
 
     source: Source

@@ -16,3 +16,119 @@ Pendulum-v1:
     entropy_coef: 0.0
     normalize_observations: true
     normalize_rewards: true
+  # Found by `pgax tune a2c --env Pendulum-v1 --steps 1000000 --trials 24 --evals 5
+  # --num-envs 16 --rollout-length 8 --normalize-observations --normalize-rewards` (trial 4
+  # of 24, −112 on its one seed); 3 seeds × 1M steps: −146.6 / −157.7 / −150.2 (the A2C
+  # defaults, 300k: −1334 / −1446 / −1471).
+  a2c:
+    steps: 1000000
+    num_envs: 16
+    rollout_length: 8
+    learning_rate: 0.0032646356775235226
+    gamma: 0.99
+    gae_lambda: 0.99
+    entropy_coef: 0.0007035659865299795
+    value_coef: 0.6099413087859177
+    normalize_observations: true
+    normalize_rewards: true
+  # 3 seeds × 500k steps: −154.7 / −131.9 / −160.0 (the TRPO defaults, 300k: −634 / −347 / −544).
+  trpo:
+    steps: 500000
+    gamma: 0.95
+    normalize_observations: true
+    normalize_rewards: true
+
+MountainCar-v0:
+  # rl-baselines3-zoo's PPO settings (VecNormalize as normalised observations and rewards);
+  # 3 seeds × 1M steps: −97.0 / −96.8 / −118.3 (the PPO defaults, 300k: −200, never the flag).
+  ppo:
+    steps: 1000000
+    num_envs: 16
+    rollout_length: 16
+    epochs: 4
+    minibatches: 4
+    gae_lambda: 0.98
+    entropy_coef: 0.0
+    normalize_observations: true
+    normalize_rewards: true
+  # 3 seeds × 1M steps: −118.8 / −127.6 / −122.9 (the zoo's A2C: normalised, 16 envs, no entropy).
+  a2c:
+    steps: 1000000
+    num_envs: 16
+    entropy_coef: 0.0
+    normalize_observations: true
+    normalize_rewards: true
+  # 3 seeds × 1M steps: −104.2 / −96.6 / −97.1.
+  trpo:
+    steps: 1000000
+    normalize_observations: true
+    normalize_rewards: true
+
+MountainCarContinuous-v0:
+  # γ = 0.9999 so that the flag's +100 is worth the fuel on the way, σ = 1 to find it, and no
+  # entropy bonus to keep σ from growing after; 3 seeds × 300k steps: 94.9 / 94.6 / 94.5
+  # (the PPO defaults: 0.0, the car never leaves the valley).
+  ppo:
+    num_envs: 16
+    rollout_length: 64
+    gamma: 0.9999
+    entropy_coef: 0.0
+    initial_log_std: 0.0
+    normalize_observations: true
+  # The same for A2C; 3 seeds × 300k steps: 90.6 / 90.9 / 94.3.
+  a2c:
+    num_envs: 16
+    rollout_length: 64
+    gamma: 0.9999
+    entropy_coef: 0.0
+    initial_log_std: 0.0
+    normalize_observations: true
+  # The same for TRPO (no entropy term); 3 seeds × 300k steps: 95.2 / 96.2 / 95.4.
+  trpo:
+    num_envs: 16
+    rollout_length: 64
+    gamma: 0.9999
+    initial_log_std: 0.0
+    normalize_observations: true
+
+Breakout-MinAtar:
+  # A shared MinAtar CNN torso, 64-step rollouts and a larger step size; 3 seeds × 409,600
+  # steps: 28.6 / 28.4 / 16.4 (at 204,800 steps: 16.9 / 19.4 / 9.6; random: 0.37); the
+  # minatar family's PPO alone, 300k: 5.6 / 6.0 / 5.4.
+  ppo:
+    steps: 409600
+    shared_torso: true
+    rollout_length: 64
+    minibatches: 8
+    learning_rate: 5.0e-3
+
+MemoryChain:
+  # bsuite's memory chain needs memory: a memoryless policy scores 0 in expectation.
+  # 3 seeds × 50k steps: 1.0 / 1.0 / 1.0 (the maximum).
+  ppo:
+    steps: 50000
+    core: lstm
+    core_size: 64
+    num_envs: 16
+    rollout_length: 32
+  # 3 seeds × 60k steps: 1.0 / 1.0 / 1.0.
+  a2c:
+    steps: 60000
+    core: gru
+    core_size: 64
+    num_envs: 16
+    rollout_length: 10
+    learning_rate: 3.0e-3
+
+# MuJoCo v5 locomotion: the mujoco family's PPO (CleanRL's settings) over 1M steps, CleanRL's
+# budget. 3 seeds (benchmarks/results/mujoco_returns.json, greedy): HalfCheetah-v5
+# 1794 / 1577 / 2968, Hopper-v5 3679 / 3561 / 2983, Walker2d-v5 6549 / 4036 / 4543.
+HalfCheetah-v5:
+  ppo:
+    steps: 1000000
+Hopper-v5:
+  ppo:
+    steps: 1000000
+Walker2d-v5:
+  ppo:
+    steps: 1000000

@@ -18,6 +18,13 @@ class CheckpointError(PgaxError):
     """A checkpoint that is missing, corrupt, or was written by something other than pgax."""
 
 
+class WriteError(PgaxError, OSError):
+    """A file pgax could not write (disk full, permission denied, a read-only filesystem);
+    the file that was there before is left as it was."""
+
+    def __str__(self) -> str:
+        return self.strerror or super().__str__()
+
 
 class TrainingError(PgaxError):
     """Training that cannot go on: a loss or parameter became NaN or infinite."""

@@ -110,10 +110,29 @@ def preset(name: str, algo: str) -> dict:
     return dict(_ENVIRONMENT[name], **_ALGORITHM.get((name, algo), {}))
 
 
+DEFAULT_STEPS = 300_000
+
+
+def _own_presets_apply(env, name: str | None) -> bool:
+    """An environment's own settings apply with the automatic preset, or with its family's
+    named, never with --preset none (an id of no family, like MemoryChain, has them too)."""
+    return isinstance(env, str) and (name is None or (name == family(env) and name != "none"))
+
+
+def steps_for(env, algo: str, name: str | None = None) -> int:
+    """The training budget `pgax train ALGO --env ID` uses without --steps: the
+    environment's own (environment_presets.yaml's `steps`), else DEFAULT_STEPS."""
+    if _own_presets_apply(env, name):
+        steps = environment_presets().get(parse(env).name, {}).get(algo, {}).get("steps")
+        if steps is not None:
+            return int(steps)
+    return DEFAULT_STEPS
+
+
 def overrides_for(env, algo: str, name: str | None, overrides: dict) -> dict:
     """The preset of `name` (or of `env`'s family) with the user's `overrides` on top."""
     chosen = preset(name if name is not None else family(env), algo)
-    if isinstance(env, str) and name in (None, family(env)) and family(env) != "none":
+    if _own_presets_apply(env, name):
         # The environment's own settings, where it has them, over its family's.
         chosen.update(environment_presets().get(parse(env).name, {}).get(algo, {}))
     # Settings for a field the algorithm's config does not have are dropped, not errors.

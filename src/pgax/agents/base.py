@@ -157,6 +157,11 @@ class RecurrentAgentConfig(AgentConfig):
         super().check()
         if self.sequence_length is not None:
             check_count("sequence_length", self.sequence_length)
+            if not self.network.recurrent:
+                raise ConfigError(
+                    f"sequence_length is {self.sequence_length}, but there is no recurrent "
+                    "core to train on sequences; give core='lstm' (or core='gru'), or leave "
+                    "sequence_length unset.")
             if self.rollout_length % self.sequence_length:
                 raise ConfigError(
                     f"sequence_length is {self.sequence_length}; it must divide rollout_length "

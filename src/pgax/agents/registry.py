@@ -124,4 +124,10 @@ def make_agent(config, action_spec, observation_shape):
     if isinstance(config, str):
         config = make_config(config)
     algorithm = get(name_of(type(config)))
+    network = getattr(config, "network", None)
+    if network is not None and network.action_bounds == "tanh" and \
+            action_spec.kind != "continuous":
+        raise ConfigError(f"action_bounds is 'tanh', which squashes a Gaussian into a Box, "
+                          f"but these actions are {action_spec.kind.replace('_', '-')}, where "
+                          "it would do nothing; leave action_bounds at 'clip' (the default).")
     return algorithm.agent(config, action_spec, tuple(observation_shape))

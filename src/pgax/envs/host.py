@@ -28,9 +28,11 @@ import numpy as np
 
 from pgax import env_ids
 from pgax.envs.spec import box_action_spec
-from pgax.errors import ConfigError
+from pgax.errors import ConfigError, TrainingError
 from pgax.nets.action_distributions import distribution_for
 from pgax.spaces import ActionSpec
+
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 EXTRAS = {
     "mujoco": "pip install 'pgax[mujoco]'",
@@ -166,6 +168,11 @@ class SerialEnvs(HostVectorEnv):
         for i, env in enumerate(self.envs):
             obs, reward, term, trunc, info = env.step(actions[i])
             next_obs[i] = obs
+            if not abs(float(reward)) <= _FLOAT32_MAX:  # NaN, ±inf, or beyond float32
+                raise TrainingError(
+                    f"the environment returned a reward of {float(reward)!r} (environment "
+                    f"{i} of {n}, step {self._lengths[i] + 1} of its episode), which is not a "
+                    "finite float32; the environment is at fault, not the learner.")
             rewards[i] = reward
             self._returns[i] += reward
             self._lengths[i] += 1
@@ -336,6 +343,12 @@ def gymnasium_factory(name: str, atari_preprocessing: bool = True,
 
     try:
         make().close()
+    except ModuleNotFoundError as error:  # "module:Env-v0" ids import their module
+        module = error.name or name.split(":", 1)[0]
+        raise ConfigError(f"environment {name!r} needs module {module!r}, which is not "
+                          "installed; install the package that registers it, or give a "
+                          "registered Gymnasium id, a pgax or gymnax id, or "
+                          "'envpool:TASK'.") from error
     except gym_error.DependencyNotInstalled as error:
         entry = gym.spec(name).entry_point if name in gym.registry else ""
         if "mujoco" in str(entry) or "mujoco" in str(error).lower():
@@ -380,8 +393,9 @@ def make_host(env, num_envs: int, seed: int = 0, vectorization: str = "serial",
     """Host environments for `env`: an id ("HalfCheetah-v5", "ALE/Pong-v5", "envpool:Ant-v4",
     "gymnasium:CartPole-v1") or a function returning a new gymnasium.Env.
 
-    backend None picks envpool where it is installed and has the task (not for Atari, whose
-    whole-game returns pgax reads from Gymnasium's wrappers), Gymnasium otherwise.
+    A bare id runs on Gymnasium, whatever else is installed; envpool only for an
+    "envpool:" id or backend="envpool" (a run should not change with what happens to be
+    installed: envpool's HalfCheetah-v5 is another implementation, and was 2.7× slower here).
     vectorization: "serial" (in-process loop, the fastest for a few cheap environments),
     "sync" or "async" (Gymnasium's SyncVectorEnv / AsyncVectorEnv, one process each).
     """
@@ -397,8 +411,6 @@ def make_host(env, num_envs: int, seed: int = 0, vectorization: str = "serial",
         name = parsed.name
         if parsed.prefixed:
             backend = parsed.source
-        if backend is None and not is_atari(name) and _envpool_has(name):
-            backend = "envpool"
         if backend == "envpool":
             if is_atari(name):
                 raise ConfigError(f"{name} through envpool is not supported; use its ALE id "
@@ -413,14 +425,6 @@ def make_host(env, num_envs: int, seed: int = 0, vectorization: str = "serial",
     if vectorization == "serial":
         return SerialEnvs(factory, num_envs, seed, name)
     return GymnasiumVector(factory, num_envs, seed, name, vectorization)
-
-
-def _envpool_has(name: str) -> bool:
-    try:
-        import envpool
-    except ImportError:
-        return False
-    return name in envpool.list_all_envs()
 
 
 def gymnasium_id_known(name: str) -> bool:

@@ -31,6 +31,25 @@ from pgax.io.files import write_atomic
 # the algorithm's own state under `own`); files of /1 are refused by name.
 FORMAT = "pgax-agent-state/2"
 TRAINING_FORMAT = "pgax-training-state/2"
+# Files written since the checksum carry "sha256" in their metadata, and it is verified; a
+# file of the same format without one was written before it, and is read as before.
+CHECKSUM_KEY = "sha256"
+
+
+def payload_digest(tensors: dict[str, np.ndarray], config_json: str, format_tag: str) -> str:
+    """SHA-256 of everything a checkpoint says: the format, the description, and every
+    tensor's name, dtype, shape and bytes, in name order."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    digest.update(format_tag.encode())
+    digest.update(b"\0" + config_json.encode())
+    for name in sorted(tensors):
+        tensor = np.asarray(tensors[name])
+        digest.update(b"\0" + name.encode() + b"\0" + str(tensor.dtype).encode()
+                      + b"\0" + json.dumps(list(tensor.shape)).encode() + b"\0")
+        digest.update(np.ascontiguousarray(tensor).tobytes())
+    return digest.hexdigest()
 
 
 def _name(path) -> str:
@@ -52,7 +71,9 @@ def _tensors(state, prefix: str = "") -> dict[str, np.ndarray]:
 def _write(path, tensors: dict, config, format_tag: str) -> Path:
     from safetensors.numpy import save
 
-    metadata = {"format": format_tag, "config": json.dumps(config or {}, default=str)}
+    described = json.dumps(config or {}, default=str)
+    metadata = {"format": format_tag, "config": described,
+                CHECKSUM_KEY: payload_digest(tensors, described, format_tag)}
     path = Path(path)
     write_atomic(path, save(tensors, metadata=metadata))
     return path
@@ -86,10 +107,11 @@ def _jsonable(value):
     return json.loads(json.dumps(value, default=str))
 
 
-def load_training_state(path, templates: dict, identity: dict):
+def load_training_state(path, templates: dict, identity: dict, ignored=()):
     """(states shaped like `templates`, history, description) of a `save_training_state`
-    checkpoint; CheckpointError unless it was written by a run with this `identity`.
-    `templates` may be a function of the description (what the run had got to)."""
+    checkpoint; CheckpointError unless it was written by a run with this `identity` (apart
+    from the keys in `ignored`). `templates` may be a function of the description (what the
+    run had got to)."""
     tensors, metadata = _open(path, TRAINING_FORMAT)
     try:
         description = json.loads(metadata.get("config", "{}"))
@@ -100,6 +122,8 @@ def load_training_state(path, templates: dict, identity: dict):
                               f"({error}); nothing was loaded.") from error
     saved, wanted = description.get("identity", {}), _jsonable(identity)
     for key, value in wanted.items():
+        if key in ignored:
+            continue
         theirs = saved.get(key)
         if key == "config" and isinstance(value, dict) and isinstance(theirs, dict):
             # A config field the checkpoint lacks was added to pgax after it was written.
@@ -168,6 +192,12 @@ def _open(path, format_tag: str = FORMAT):
                                   "it with the pgax version that wrote it.")
         raise CheckpointError(f"{path} is a safetensors file, but not a pgax {what} "
                               f"(format {found!r}, expected {format_tag!r}).")
+    expected = metadata.get(CHECKSUM_KEY)
+    if expected is not None and expected != payload_digest(
+            tensors, metadata.get("config", "{}"), format_tag):
+        raise CheckpointError(f"checkpoint {path} fails its checksum: its contents changed "
+                              "after pgax wrote it (a corrupt copy, a disk fault or an edit); "
+                              "nothing was loaded.")
     return tensors, metadata
 
 
@@ -190,6 +220,11 @@ def _restore(path, tensors: dict, template):
         if tensor.shape != np.shape(leaf):
             raise CheckpointError(f"checkpoint {path}: {name!r} has shape {tensor.shape}, the "
                                   f"configuration needs {np.shape(leaf)}.")
+        if ("params/" in name or "opt_state/" in name) and np.issubdtype(
+                tensor.dtype, np.floating) and not np.all(np.isfinite(tensor)):
+            raise CheckpointError(f"checkpoint {path}: {name!r} holds NaN or infinite values, "
+                                  "so it cannot be trained on or acted with; nothing was "
+                                  "loaded.")
         restored.append(tensor.astype(np.asarray(leaf).dtype, copy=False))
     unused = sorted(set(tensors) - {_name(p) for p, _ in leaves})
     if unused:

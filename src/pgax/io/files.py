@@ -19,8 +19,25 @@ def _umask() -> int:
 
 
 def write_atomic(path: Path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file in the same directory and a rename."""
+    """Write `data` to `path` through a temporary file in the same directory and a rename.
+    An OSError (disk full, permission denied, read-only) is a WriteError naming the path;
+    the file that was there is then unchanged."""
+    from pgax.errors import WriteError
+
     path = Path(path)
+    try:
+        _write_then_rename(path, data)
+    except WriteError:
+        raise
+    except OSError as error:
+        kept = " (the earlier file there is unchanged)" if path.exists() else ""
+        raise WriteError(error.errno, f"could not write {path}: "
+                         f"{error.strerror or error}{kept}; free space or fix the "
+                         "permissions, then run again (--resume carries a run on from its "
+                         "last checkpoint).") from error
+
+
+def _write_then_rename(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:

@@ -217,6 +217,10 @@ class NetworkConfig:
         if self.torso not in ("mlp", "nature_cnn", "minatar_cnn"):
             raise ConfigError(
                 f"torso is {self.torso!r}; it must be 'mlp', 'nature_cnn' or 'minatar_cnn'.")
+        if isinstance(self.hidden_sizes, int | str) or not hasattr(self.hidden_sizes,
+                                                                   "__iter__"):
+            raise ConfigError(f"hidden_sizes is {self.hidden_sizes!r}; it must be a sequence of "
+                              "integers >= 1, one per layer, e.g. (64, 64).")
         sizes = tuple(self.hidden_sizes)
         if any(not isinstance(s, int) or isinstance(s, bool) or s < 1 for s in sizes):
             raise ConfigError(

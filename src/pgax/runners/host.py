@@ -34,6 +34,7 @@ import numpy as np
 from pgax.agents.base import ActorCriticAgent, AgentState, Batch
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
 from pgax.envs.host import ActionMap, HostVectorEnv, steps_limit
+from pgax.errors import TrainingError
 from pgax.nets.action_distributions import distribution_for
 from pgax.nets.networks import describe_mlp_actor
 
@@ -129,6 +130,22 @@ class NumpyPolicy:
     def greedy(self, raw_observations) -> np.ndarray:
         x = self._features(raw_observations)
         return self.distribution.greedy_np(x @ self.head[0] + self.head[1])
+
+
+def check_observations_finite(observations: np.ndarray, next_observations: np.ndarray) -> None:
+    """TrainingError naming the first rollout step and environment whose observation is NaN
+    or infinite: the environment's fault, reported before the learner turns it into a NaN
+    loss."""
+    # next_observations[t] is what step t + 1 returned: checked first, so the step named is
+    # the one at fault (observations[t + 1] repeats it, observations[0] is the reset's).
+    for name, array in (("next observation", next_observations), ("observation", observations)):
+        if np.issubdtype(array.dtype, np.floating) and not np.all(np.isfinite(array)):
+            flat = ~np.isfinite(array.reshape(array.shape[0], array.shape[1], -1)).all(-1)
+            t, env = (int(i[0]) for i in np.nonzero(flat))
+            raise TrainingError(
+                f"the environment returned a non-finite {name} (step {t + 1} of the rollout, "
+                f"environment {env} of {array.shape[1]}); the environment is at fault, not "
+                "the learner.")
 
 
 @dataclasses.dataclass
@@ -241,6 +258,7 @@ class HostRunner:
             raw, starts = step.observations, done
         state.observations, state.carry, state.starts, state.discounted_returns = \
             raw, carry, starts, disc
+        check_observations_finite(observations, next_observations)
         data = RolloutData(observations, actions, rewards, terminated, truncated,
                            next_observations, discounted, valid)
         if acted:

@@ -16,11 +16,12 @@ from pgax.training.callbacks import (
     ProgressBar,
     StopAtReturn,
     TensorBoard,
+    WandB,
 )
 from pgax.training.results import Run
 from pgax.training.schedule import Schedule, schedule
 from pgax.training.trainer import History, Trainer
 
 __all__ = ["Callback", "Checkpoint", "Evaluation", "History", "MetricsCSV", "OnEval",
-           "ProgressBar", "Run", "Schedule", "StopAtReturn", "TensorBoard", "Trainer",
+           "ProgressBar", "Run", "Schedule", "StopAtReturn", "TensorBoard", "Trainer", "WandB",
            "schedule"]

@@ -139,7 +139,8 @@ class ProgressBar(Callback):
 
 class TensorBoard(Callback):
     """TensorBoard event files in `directory` as training goes (pgax.io.tensorboard):
-    `train/NAME` averaged over runs, `train_runs/NAME/run_R` per run, `eval/...`."""
+    `train/NAME` averaged over runs, `train_runs/NAME/run_R` per run, `eval/...`. A resumed
+    run rewrites them from the checkpoint's history, so every point is there exactly once."""
 
     def __init__(self, directory):
         self.directory = Path(directory)
@@ -150,8 +151,19 @@ class TensorBoard(Callback):
             return  # a finished run resumed: nothing to add
         from pgax.io.tensorboard import TensorBoardLog
 
+        if self.directory.is_dir():
+            # Written afresh: a replaced run's events would show as a second run, and a
+            # resumed run's file may lack the evaluation at which it was killed (the
+            # checkpoint is written first) or hold one the checkpoint never reached.
+            for old in self.directory.glob("events.out.tfevents.*"):
+                old.unlink()
         self.log = TensorBoardLog(self.directory, trainer.schedule.steps_per_iteration,
                                   trainer.runner.runs)
+        history = trainer.history
+        if history.eval_steps:  # resumed: every point so far, from the checkpoint, once
+            self.log.iterations(0, history.metrics())
+            for steps, returns in zip(history.eval_steps, history.eval_returns, strict=True):
+                self.log.evaluation(steps, returns)
 
     def on_evaluation(self, event: Evaluation) -> None:
         if self.log is None:
@@ -201,3 +213,48 @@ class Checkpoint(Callback):
         if trainer.stopping and not self.finished and trainer.history.eval_steps:
             trainer.save_checkpoint(self.path, finished=True)
             self.finished = True
+
+
+class WandB(Callback):
+    """Metrics and config to Weights & Biases (https://wandb.ai) as training goes: after
+    every evaluation, each metric's mean over the chunk and the runs (`train/NAME`) and the
+    evaluation's mean, min and max return (`eval/...`), at the environment step;
+    `config` (the run's config.yaml description) as the W&B run's config. WANDB_MODE=offline
+    (or mode="offline") keeps everything on disk for a later `wandb sync`."""
+
+    def __init__(self, project: str = "pgax", name: str | None = None, config=None,
+                 directory=None, mode: str | None = None):
+        self.project, self.name, self.config = project, name, config or {}
+        self.directory, self.mode = directory, mode
+        self.run = None
+
+    def on_start(self, trainer) -> None:
+        from pgax.errors import ConfigError
+
+        if trainer.first_chunk >= trainer.schedule.chunks:
+            return  # a finished run resumed: nothing to add
+        try:
+            import wandb
+        except ImportError as error:
+            raise ConfigError("--wandb needs wandb; install it with pip install "
+                              "'pgax[wandb]'.") from error
+        if self.directory is not None:
+            Path(self.directory).mkdir(parents=True, exist_ok=True)
+        self.run = wandb.init(project=self.project, name=self.name, config=self.config,
+                              dir=None if self.directory is None else str(self.directory),
+                              mode=self.mode, reinit="create_new")
+
+    def on_evaluation(self, event: Evaluation) -> None:
+        if self.run is None:
+            return
+        logged = {f"train/{k}": float(np.mean(v)) for k, v in event.metrics.items()}
+        returns = np.asarray(event.returns, np.float64)
+        logged.update({"eval/return_mean": float(returns.mean()),
+                       "eval/return_min": float(returns.min()),
+                       "eval/return_max": float(returns.max())})
+        self.run.log(logged, step=int(event.steps))
+
+    def on_end(self, trainer) -> None:
+        if self.run is not None:
+            self.run.finish()
+            self.run = None

@@ -6,9 +6,10 @@ Each run directory's results.json gives, per run (seed × sweep point), its eval
 and final return; runs are grouped by label (algorithm, environment, and the sweep values
 where there are any). For each group: the interquartile mean, median and mean of the final
 returns over runs, each with a 95 % percentile-bootstrap interval over runs, and the IQM's
-curve over evaluations with its band — the aggregate statistics of Agarwal et al. 2021
-(arXiv 2108.13264, rliable), for one task, where their stratified bootstrap is the bootstrap
-over runs.
+curve over evaluations with its band; and between every two groups of one environment the
+probability of improvement P(X > Y) with its interval — the aggregate statistics of Agarwal et
+al. 2021 (arXiv 2108.13264, rliable), for one task, where their stratified bootstrap is the
+bootstrap over runs.
 """
 
 from __future__ import annotations
@@ -53,6 +54,29 @@ def bootstrap_interval(values, name: str, samples: int = 2_000, seed: int = 0,
     return float(statistic(name, values)), float(low), float(high)
 
 
+def probability_of_improvement(x, y) -> float:
+    """P(X > Y) for a run X of one group and a run Y of another, ties counting half: the
+    Mann-Whitney U statistic over n·m (Agarwal et al. 2021's probability of improvement, for
+    one task)."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    greater = (x[..., :, None] > y[..., None, :]).mean(axis=(-2, -1))
+    equal = (x[..., :, None] == y[..., None, :]).mean(axis=(-2, -1))
+    return greater + 0.5 * equal
+
+
+def improvement_interval(x, y, samples: int = 2_000, seed: int = 0,
+                         level: float = 0.95) -> tuple[float, float, float]:
+    """(P(X > Y), low, high): its percentile-bootstrap interval, each group's runs resampled
+    with replacement on their own."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    rng = np.random.default_rng(seed)
+    resampled = probability_of_improvement(x[rng.integers(0, len(x), (samples, len(x)))],
+                                           y[rng.integers(0, len(y), (samples, len(y)))])
+    tail = (1.0 - level) / 2
+    low, high = np.quantile(resampled, [tail, 1.0 - tail])
+    return float(probability_of_improvement(x, y)), float(low), float(high)
+
+
 def load_groups(directories) -> dict[str, dict]:
     """{label: {"steps": [...], "curves": [runs][evals], "final": [runs]}} from run dirs."""
     groups: dict[str, dict] = {}
@@ -73,7 +97,7 @@ def load_groups(directories) -> dict[str, dict]:
             label = f"{results['algo']} {results['env']}" + "".join(
                 f" {k}={v:g}" for k, v in setting["sweep"].items())
             group = groups.setdefault(label, {"steps": curve["steps"], "curves": [],
-                                              "final": []})
+                                              "final": [], "env": results["env"]})
             if group["steps"] != curve["steps"]:
                 raise ConfigError(f"{directory}'s evaluations fall at other steps than the "
                                   f"earlier runs labelled {label!r}; compare runs of the "
@@ -94,7 +118,16 @@ def compare(directories, out=None, samples: int = 2_000, seed: int = 0) -> dict:
             name: dict(zip(("estimate", "low", "high"),
                            bootstrap_interval(final, name, samples, seed), strict=True))
             for name in STATISTICS}}
-    report = {"groups": table, "bootstrap_samples": samples, "level": 0.95}
+    # Between every two groups of one environment (returns of different tasks are not
+    # comparable without a normalisation).
+    labels = list(groups)
+    improvements = [
+        {"group": a, "over": b, **dict(zip(("estimate", "low", "high"), improvement_interval(
+            groups[a]["final"], groups[b]["final"], samples, seed), strict=True))}
+        for i, a in enumerate(labels) for b in labels[i + 1:]
+        if groups[a]["env"] == groups[b]["env"]]
+    report = {"groups": table, "probability_of_improvement": improvements,
+              "bootstrap_samples": samples, "level": 0.95}
     if out is not None:
         from pgax.io.files import save_figure, write_json
         from pgax.io.plots import new_figure

@@ -193,6 +193,10 @@ def record_video(trained: TrainedAgent, path, env=None, episodes: int = 1,
     # card and a display that an off-screen render needs neither of.
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        # Without a display Gymnasium tries GLFW first for MuJoCo, which cannot make a
+        # context there; EGL renders off-screen (MUJOCO_GL=osmesa, if set, is kept).
+        os.environ.setdefault("MUJOCO_GL", "egl")
     make = gymnasium_factory(name, render_mode="rgb_array")
     agent_state = trained.run_state(run)
     frames, returns = [], []
@@ -204,6 +208,12 @@ def record_video(trained: TrainedAgent, path, env=None, episodes: int = 1,
         except DependencyNotInstalled as error:
             raise ConfigError(f"{name} cannot be drawn here ({error}); install the renderers "
                               "with pip install 'pgax[video]'.") from error
+        except Exception as error:  # no OpenGL context (MuJoCo), no display: one sentence
+            raise ConfigError(
+                f"{name} cannot be drawn here ({type(error).__name__}: "
+                f"{str(error).splitlines()[0] if str(error) else 'no detail'}); MuJoCo renders "
+                "off-screen with MUJOCO_GL=egl or MUJOCO_GL=osmesa and that library "
+                "installed.") from error
         action_map = ActionMap(trained.agent.action_spec, environment.action_space)
         policy = jax.jit(_raw_policy(trained.agent, greedy))
         for episode in range(episodes):

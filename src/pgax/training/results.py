@@ -152,12 +152,21 @@ RUN_CONFIG_KEYS = ("env", "steps", "seeds", "seed", "sweep", "evals", "eval_epis
 def run_config(run: Run) -> dict:
     """The fully resolved description of a run: pgax's version, the algorithm, every
     hyper-parameter, the environment id, seeds, sweep and the training options."""
+    return describe_run(run.algo, run.config, **dict(
+        {"env": run.env}, **{k: run.options[k] for k in RUN_CONFIG_KEYS if k in run.options}))
+
+
+def describe_run(algo: str, config: AgentConfig, **options) -> dict:
+    """What config.yaml holds for `algo` with `config` and the training `options` (keys of
+    RUN_CONFIG_KEYS): the file `pgax train --config` reads."""
     from pgax import __version__
 
-    described = {"pgax_version": __version__, "algo": run.algo}
-    described.update({k: run.options[k] for k in RUN_CONFIG_KEYS if k in run.options})
-    described.setdefault("env", run.env)
-    described["config"] = _plain(dataclasses.asdict(run.config))
+    unknown = sorted(set(options) - set(RUN_CONFIG_KEYS))
+    if unknown:
+        raise ValueError(f"not run options: {', '.join(unknown)}")
+    described = {"pgax_version": __version__, "algo": algo}
+    described.update({k: options[k] for k in RUN_CONFIG_KEYS if k in options})
+    described["config"] = _plain(dataclasses.asdict(config))
     return described
 
 
@@ -170,12 +179,14 @@ def _plain(value):
     return value
 
 
-def write_run_config(path, run: Run) -> None:
+def write_run_config(path, run: Run | dict) -> None:
+    """config.yaml of a Run, or of a `describe_run` description, written atomically."""
     import yaml
 
     from pgax.io.files import write_atomic
 
-    text = yaml.safe_dump(run_config(run), sort_keys=False, default_flow_style=None)
+    described = run_config(run) if isinstance(run, Run) else run
+    text = yaml.safe_dump(described, sort_keys=False, default_flow_style=None)
     write_atomic(Path(path), text.encode())
 
 

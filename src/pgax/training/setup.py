@@ -31,6 +31,18 @@ def check_sweep(sweep, config) -> dict[str, list[float]]:
     if len({len(v) for v in sweep.values()}) > 1:
         raise ConfigError("sweep lists have different lengths; give the same number of values "
                           "for every swept hyper-parameter (they are zipped, not crossed).")
+    from pgax.agents import with_overrides
+
+    for name, values in sweep.items():
+        for index, value in enumerate(values):
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ConfigError(f"sweep value {index} of {name!r} is {value!r}; swept values "
+                                  "must be numbers.")
+            try:  # each value checked exactly as the same override would be
+                with_overrides(config, **{name: float(value)})
+            except ConfigError as error:
+                raise ConfigError(f"sweep value {index} of {name!r} is refused: {error}") \
+                    from error
     return {k: [float(v) for v in vs] for k, vs in sweep.items()}
 
 

@@ -63,8 +63,11 @@ def check_finite(metrics: dict, steps: int) -> None:
 
 class Trainer:
     def __init__(self, runner, schedule: Schedule, identity: dict, callbacks=(),
-                 started: float | None = None):
+                 started: float | None = None, stop_on_divergence: bool = True):
         self.runner, self.schedule, self.identity = runner, schedule, identity
+        # False: a run whose losses became NaN goes on (its lane is harmless in a vmapped
+        # program), for a caller that judges each run itself, like pgax.tune's trials.
+        self.stop_on_divergence = stop_on_divergence
         self.callbacks: list[Callback] = sorted(callbacks, key=lambda c: c.order)
         self.started = time.perf_counter() if started is None else started
         self.history = History()
@@ -108,16 +111,25 @@ class Trainer:
         save_training_state(path, self.runner.state_arrays(), self.history.arrays(),
                             {"identity": self.identity, "progress": progress})
 
-    def resume(self, path) -> None:
+    def resume(self, path, extended_from: Schedule | None = None) -> None:
         """Carry on from the checkpoint at `path`; CheckpointError if another run wrote it.
-        Checked before anything is compiled, so a wrong checkpoint is refused at once."""
+        Checked before anything is compiled, so a wrong checkpoint is refused at once.
+        `extended_from` (the finished run's schedule) extends a finished run to this
+        trainer's schedule: its steps and iterations may differ, and every run's step-size
+        annealing is stretched to the new number of iterations."""
         from pgax.io.checkpoint import load_training_state
 
+        ignored = ("steps", "iterations") if extended_from is not None else ()
         loaded, arrays, description = load_training_state(path, self.runner.state_arrays(),
-                                                          self.identity)
+                                                          self.identity, ignored)
         saved = description["progress"]
+        check_progress(path, saved, arrays)
         self.first_chunk = self.schedule.chunks if saved.get("finished") else int(
             saved["chunks"])
+        if extended_from is not None:
+            self.first_chunk = int(saved["chunks"])
+            loaded = stretch_annealing(loaded, self.schedule.iterations
+                                       / extended_from.iterations)
         self.runner.load_state(loaded, saved.get("runner", {}), self.first_chunk)
         self.history = History.from_arrays(arrays, saved.get("metric_names"))
         self.compile_s = float(saved.get("compile_s", 0.0))
@@ -144,7 +156,8 @@ class Trainer:
             for index in range(self.first_chunk, schedule.chunks):
                 metrics, returns = runner.train_and_evaluate(index, self._report)
                 steps = (index + 1) * schedule.steps_per_chunk
-                check_finite(metrics, steps)
+                if self.stop_on_divergence:
+                    check_finite(metrics, steps)
                 self.history.pieces.append(metrics)
                 self.history.eval_steps.append(steps)
                 self.history.eval_returns.append(returns)
@@ -173,8 +186,52 @@ class Trainer:
         self._callback_seconds += time.perf_counter() - began
 
 
-def refuse_to_overwrite(path) -> None:
-    """A run that does not resume may replace only a finished pgax training checkpoint."""
+def check_progress(path, progress, arrays: dict) -> None:
+    """A checkpoint's progress and history, validated as a whole before anything is loaded:
+    CheckpointError naming the first field that is missing or does not agree."""
+    try:
+        chunks = progress["chunks"]
+        steps = progress["steps"]
+        if isinstance(chunks, bool) or not isinstance(chunks, int) or chunks < 1:
+            raise ValueError(f"chunks is {chunks!r}")
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise ValueError(f"steps is {steps!r}")
+        for name in ("finished",):
+            if not isinstance(progress.get(name, False), bool):
+                raise ValueError(f"{name} is {progress[name]!r}")
+        eval_steps = np.asarray(arrays["eval_steps"])
+        eval_returns = np.asarray(arrays["eval_returns"])
+        if len(eval_steps) != chunks or len(eval_returns) != chunks:
+            raise ValueError(f"{chunks} chunks but {len(eval_steps)} evaluation steps and "
+                             f"{len(eval_returns)} evaluations")
+        if int(eval_steps[-1]) != steps or np.any(np.diff(eval_steps) <= 0):
+            raise ValueError("the evaluation steps do not end at the steps done")
+    except (KeyError, TypeError, ValueError, IndexError) as error:
+        raise CheckpointError(f"checkpoint {path} has an inconsistent description of its run "
+                              f"({error}); nothing was loaded.") from error
+
+
+def stretch_annealing(tree, factor: float):
+    """`tree` with every AgentState's total_updates multiplied by `factor`: the linear
+    annealing α₀·max(0, 1 − updates/total_updates) of a run extended to `factor` times its
+    iterations."""
+    import jax
+
+    from pgax.agents.base import AgentState
+
+    def stretch(node):
+        if isinstance(node, AgentState) and "total_updates" in node.hyper:
+            total = np.asarray(node.hyper["total_updates"], np.float64)
+            return node._replace(hyper=dict(node.hyper, total_updates=np.asarray(
+                np.round(total * factor), np.float32)))
+        return node
+
+    return jax.tree.map(stretch, tree, is_leaf=lambda node: isinstance(node, AgentState))
+
+
+def refuse_to_overwrite(path, overwrite: bool = False) -> None:
+    """A run that does not resume may replace a finished pgax training checkpoint only with
+    `overwrite`; an unfinished one never (resume it, or train elsewhere)."""
     from pgax.io.checkpoint import TRAINING_FORMAT, read_metadata
 
     if path is None or not Path(path).exists():
@@ -186,8 +243,14 @@ def refuse_to_overwrite(path) -> None:
                               f"({error}); move it, or train into another directory.") from error
     if not progress.get("finished"):
         raise CheckpointError(
-            f"{path} holds an unfinished run ({progress.get('steps')} steps done); pass "
-            "resume=True (--resume) to carry it on, or train into another directory.")
+            f"{path} holds an unfinished run ({progress.get('steps')} steps done); carry it "
+            "on with --resume (pgax.train's resume argument), or train into another "
+            "directory.")
+    if not overwrite:
+        raise CheckpointError(
+            f"{path} holds a finished run ({progress.get('steps')} steps); replace it with "
+            "--overwrite (pgax.train's overwrite argument), extend it with --resume and more "
+            "steps, or train into another directory.")
 
 
 __all__ = ["CHECKPOINT_NAME", "History", "Trainer", "check_finite",
