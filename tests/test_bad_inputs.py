@@ -180,6 +180,47 @@ def test_non_finite_environment_output_is_blamed_on_the_environment(fault, sente
     assert not [w for w in recwarn if "overflow" in str(w.message)]  # no numpy warning first
 
 
+def _faulty_jax_cartpole(fault):
+    """gymnax's CartPole whose third step of every episode returns a NaN observation or an
+    infinite reward, as an (env, params) pair for the compiled runner."""
+    import gymnax
+    import jax.numpy as jnp
+
+    base, params = gymnax.make("CartPole-v1")
+
+    class Faulty(type(base)):
+        def step_env(self, key, state, action, params):
+            obs, state, reward, done, info = super().step_env(key, state, action, params)
+            broken = state.time == 3
+            if fault == "observation":
+                obs = jnp.where(broken, jnp.nan, obs)
+            else:
+                reward = jnp.where(broken, jnp.inf, reward)
+            return obs, state, reward, done, info
+
+    return Faulty(), params
+
+
+@pytest.mark.parametrize("fault, normalize", [("observation", True), ("observation", False),
+                                              ("reward", True)])
+def test_non_finite_output_of_a_jax_environment_is_blamed_on_it(fault, normalize):
+    with pytest.raises(pgax.TrainingError) as caught:
+        pgax.train("ppo", _faulty_jax_cartpole(fault), 512, seeds=2, progress=False, evals=2,
+                   eval_episodes=1, num_envs=2, rollout_length=64,
+                   normalize_observations=normalize)
+    assert (f"the environment returned a non-finite {fault} at its step 3 (environment 0 of "
+            "2, run 0 of 2); the environment is at fault, not the learner.") in str(caught.value)
+
+
+def test_a_learner_gone_nan_on_a_jax_environment_is_still_the_learner():
+    # Continuous actions from NaN parameters are NaN, and so is what the environment makes of
+    # them: that is the learner's divergence, not an environment fault.
+    with pytest.raises(pgax.TrainingError, match="training diverged"):
+        pgax.train("ppo", "Pendulum-v1", 2048, progress=False, evals=2, eval_episodes=1,
+                   num_envs=2, rollout_length=64, learning_rate=1e30, max_grad_norm=None,
+                   preset="none")
+
+
 def test_a_full_disk_at_the_second_checkpoint_keeps_the_first_and_resumes(tmp_path, monkeypatch):
     import errno
 

@@ -48,6 +48,38 @@ class RunnerState(NamedTuple):
     starts: jax.Array | None = None  # [B] the current observation begins an episode
 
 
+def environment_fault(batch: Batch) -> jax.Array:
+    """Where the environment first returned a non-finite observation or reward in a rollout:
+    2·(t·B + b) + kind for step t of environment b (kind 0 an observation, 1 a reward), or -1.
+
+    Only a step whose own input was finite counts (the observation the agent saw and the action
+    it took), so a learner whose NaN parameters made NaN actions is not blamed on the
+    environment; the learner's divergence is then reported by the trainer as such. Once a
+    non-finite value reaches the running normalisation statistics every later observation or
+    reward is non-finite too, which is why the first one is the one named."""
+    steps, envs = batch.rewards.shape
+
+    def finite(x):
+        return jnp.all(jnp.isfinite(jnp.reshape(x, (steps, envs, -1))), axis=-1)
+
+    fed = finite(batch.observations) & finite(batch.actions)
+    faults = jnp.stack([~finite(batch.next_observations) & fed,
+                        ~jnp.isfinite(batch.rewards) & fed], axis=-1).reshape(-1)
+    return jnp.where(jnp.any(faults), jnp.argmax(faults), -1).astype(jnp.int32)
+
+
+def describe_environment_fault(code: int, iteration: int, rollout_length: int, envs: int,
+                               run: int, runs: int) -> str:
+    """The sentence for an `environment_fault` code found in `iteration` (0-based, of the
+    whole run) of run `run`."""
+    kind = ("observation", "reward")[code % 2]
+    t, env = divmod(code // 2, envs)
+    step = iteration * rollout_length + t + 1
+    where = f"environment {env} of {envs}" + (f", run {run} of {runs}" if runs > 1 else "")
+    return (f"the environment returned a non-finite {kind} at its step {step} ({where}); "
+            "the environment is at fault, not the learner.")
+
+
 def _select(done, new, old):
     """Per environment: `new` where done, else `old`, leaf by leaf."""
     def pick(a, b):
@@ -164,7 +196,8 @@ class CompiledRunner:
         state, batch, (return_sum, episodes, length_sum) = self.rollout(state)
         key, update_key = jax.random.split(state.key)
         agent_state, metrics = self.agent.update(state.agent, batch, update_key, unroll=unroll)
-        metrics = dict(metrics, **episode_metrics(return_sum, episodes, length_sum, jnp))
+        metrics = dict(metrics, **episode_metrics(return_sum, episodes, length_sum, jnp),
+                       environment_fault=environment_fault(batch))
         return state._replace(agent=agent_state, key=key), metrics
 
     def run(self, state: RunnerState, iterations: int):
@@ -361,7 +394,20 @@ class CompiledTraining:
         self.state, metrics, returns = self.step_chunk(self.state, keys_now)
         runs = self.runs
         metrics = {k: np.asarray(v).T[:, :runs] for k, v in metrics.items()}  # [chunk, runs]
+        self._check_environment(metrics.pop("environment_fault"), index)
         return metrics, np.asarray(returns)[:runs]
+
+    def _check_environment(self, faults: np.ndarray, index: int) -> None:
+        """TrainingError for the first non-finite observation or reward of this chunk."""
+        from pgax.errors import TrainingError
+
+        found = np.argwhere(faults >= 0)  # [chunk, runs], iteration-major
+        if len(found):
+            i, run = (int(x) for x in found[0])
+            config = self.runner.config
+            raise TrainingError(describe_environment_fault(
+                int(faults[i, run]), index * self.schedule.chunk + i, config.rollout_length,
+                config.num_envs, run, self.runs))
 
     def _real_runs(self):
         # To the host first: slicing the sharded device arrays compiled and ran a gather per
