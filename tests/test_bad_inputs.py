@@ -40,6 +40,14 @@ CLI_CASES = [
     (["compare", "/nonexistent/run"], "has no results.json"),
     (["experiment", "gradient-bandit", "--out", "/etc/hostname"], "which is a file"),
     (["tune", "ppo", "--out", "/etc/hostname"], "which is a file"),
+    (["experiment", "gradient-bandit", "--runs", "100000000"],
+     "--runs is 100,000,000: gradient-bandit holds about 55 kB per run, 5.5 TB in all"),
+    (["train", "ppo", "--seeds", "1000", "--num-envs", "100000", "--rollout-length", "10000",
+      "--steps", "1000000000"], "1,000 runs × --num-envs 100,000 × --rollout-length 10,000 are "
+     "1e+12 transitions in every rollout, of 20 values each with the observations, 80 TB in all"),
+    (["train", "ppo", "--env", "gymnasium:CartPole-v1", "--seeds", "1000", "--num-envs",
+      "100000", "--rollout-length", "10000", "--steps", "1000000000"],
+     "transitions in every rollout, of at least 8 values each, 32 TB in all"),
 ]
 
 
@@ -78,6 +86,21 @@ def test_an_unwritable_out_is_one_sentence_naming_the_path(tmp_path, monkeypatch
     monkeypatch.setattr(tempfile, "mkstemp", refuse)
     with pytest.raises(pgax.ConfigError, match=r"where pgax cannot write \(Permission denied\)"):
         pgax.train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path / "run", progress=False)
+
+
+def test_rollouts_are_checked_against_the_memory_available(monkeypatch):
+    from pgax import _checks
+
+    monkeypatch.setattr(_checks, "available_memory_bytes", lambda: 5e8)
+    # 2 runs × 4096 × 1024 CartPole transitions × (3 × 4 + 8) float32 values
+    with pytest.raises(pgax.ConfigError) as caught:
+        pgax.train("ppo", "CartPole-v1", 4096 * 1024, seeds=2, num_envs=4096, rollout_length=1024,
+                   progress=False)
+    assert str(caught.value) == (
+        "2 runs × num_envs 4,096 × rollout_length 1,024 are 8.39e+06 transitions in every "
+        "rollout, of 20 values each with the observations, 671 MB in all, and this machine "
+        "has 500 MB available; lower num_envs, rollout_length or the number of runs (seeds × "
+        "sweep points).")
 
 
 PYTHON_CASES = [

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import functools
 import math
 
 from pgax.errors import ConfigError
@@ -50,6 +51,23 @@ def check_choice(name: str, value, allowed) -> None:
             f"{name} is {value!r}; it must be one of {', '.join(repr(a) for a in allowed)}.")
 
 
+@functools.cache
+def _flag_fields(config_class) -> tuple[str, ...]:
+    import typing
+
+    hints = typing.get_type_hints(config_class)
+    return tuple(name for name, hint in hints.items() if hint is bool)
+
+
+def check_flags(config) -> None:
+    """Every field of the dataclass `config` annotated `bool` holds True or False (1 or
+    "no" would otherwise pass as a truth value)."""
+    for name in _flag_fields(type(config)):
+        value = getattr(config, name)
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} is {value!r}; it must be True or False.")
+
+
 _DEFERRED = contextvars.ContextVar("pgax_validation_deferred", default=False)
 
 
@@ -76,3 +94,45 @@ def validated(config):
     nested = {f.name: validated(getattr(config, f.name)) for f in dataclasses.fields(config)
               if dataclasses.is_dataclass(getattr(config, f.name))}
     return dataclasses.replace(config, **nested)
+
+
+def available_memory_bytes() -> int | None:
+    """Memory this process can still take: the kernel's MemAvailable, capped by a cgroup's
+    limit where one is set; None where neither can be read (then no size is refused)."""
+    import os
+
+    known = []
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    known.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError):
+        try:
+            known.append(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (OSError, ValueError, AttributeError):
+            pass
+    try:
+        with open("/sys/fs/cgroup/memory.max") as limit, \
+                open("/sys/fs/cgroup/memory.current") as used:
+            known.append(int(limit.read()) - int(used.read()))
+    except (OSError, ValueError):  # no cgroup v2 limit ("max" is not an integer)
+        pass
+    return min(known) if known else None
+
+
+def _size(count: float) -> str:
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if count >= scale:
+            return f"{count / scale:.3g} {unit}"
+    return f"{count / 1e3:.3g} kB"
+
+
+def check_fits_in_memory(needed_bytes: float, what: str, advice: str) -> None:
+    """ConfigError when `needed_bytes` (a lower bound of what the work will hold at once)
+    exceed the memory available, before any of it is computed: `what` says what needs it
+    ("runs is 100000000: gradient-bandit keeps 54 kB per run"), `advice` what to lower."""
+    available = available_memory_bytes()
+    if available is not None and needed_bytes > available:
+        raise ConfigError(f"{what}, {_size(needed_bytes)} in all, and this machine has "
+                          f"{_size(available)} available; {advice}.")

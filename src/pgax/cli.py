@@ -986,6 +986,7 @@ def main(argv: list[str] | None = None) -> int:
                 "(episodes and videos of a trained agent), compare RUN ..., tune ALGO, export RUN "
                 "DIR, check-env ID, solve, experiment; pgax --version.")
         config = validated(config)
+        fields = [f.name for f in dataclasses.fields(config)]
         from pgax import process
 
         process.configure()

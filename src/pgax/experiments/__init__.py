@@ -39,8 +39,24 @@ EXPERIMENTS: dict[str, tuple[Callable, int, str]] = {
 }
 
 
+# Peak memory per run, the slope of the peak resident size between 64 and 512 runs (2 and 6
+# for off-policy-lag) measured on Linux with jaxlib 0.10: what `runs` is checked against
+# before anything is computed (--runs 100000000 of gradient-bandit used to compute for 89 s
+# and die out of memory).
+BYTES_PER_RUN = {
+    "gradient-bandit": 55e3,
+    "short-corridor-reinforce": 146e3,
+    "short-corridor-baseline": 214e3,
+    "aliased-gridworld": 72e3,
+    "rock-paper-scissors": 1.07e6,
+    "gradient-free": 279e3,
+    "off-policy-lag": 5.6e6,
+}
+
+
 def run(name: str, runs: int | None = None, out=None, seed: int = 0, show_progress: bool = True):
     """Run experiment `name` and return its summary (also written to `out` when given)."""
+    from pgax._checks import check_fits_in_memory
     from pgax.errors import ConfigError
 
     if name not in EXPERIMENTS:
@@ -51,6 +67,9 @@ def run(name: str, runs: int | None = None, out=None, seed: int = 0, show_progre
     runs = default_runs if runs is None else runs
     if not isinstance(runs, int) or runs < 2:
         raise ConfigError(f"runs is {runs!r}; it must be an integer >= 2 (a mean and a band).")
+    per_run = BYTES_PER_RUN[name]
+    check_fits_in_memory(runs * per_run, f"runs is {runs:,}: {name} holds about "
+                         f"{per_run / 1e3:,.0f} kB per run", "lower runs")
     return function(runs=runs, seed=seed, out=out, show_progress=show_progress)
 
 

@@ -23,6 +23,7 @@ rollout cheap on a CPU, where every XLA op costs microseconds whatever its size:
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import NamedTuple
 
 import jax
@@ -33,7 +34,7 @@ from pgax.agents.base import ActorCriticAgent, AgentState, Batch
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
 from pgax.nets.action_distributions import distribution_for
 from pgax.runners import devices
-from pgax.runners.protocol import episode_metrics
+from pgax.runners.protocol import check_rollouts_fit, episode_metrics
 
 
 class RunnerState(NamedTuple):
@@ -309,6 +310,10 @@ class CompiledTraining:
         self.runner, self.env_name, self.agent = runner, env_name, runner.agent
         self.schedule = schedule
         points = len(next(iter(sweep.values()))) if sweep else 1
+        from pgax import envs
+
+        check_rollouts_fit(points * seeds, runner.config, math.prod(
+            envs.observation_shape(runner.env, runner.env_params)))
         keys = jnp.tile(jax.random.split(jax.random.PRNGKey(seed), seeds), (points, 1))
         hyper = {name: jnp.repeat(jnp.asarray(values, jnp.float32), seeds)
                  for name, values in sweep.items()}

@@ -51,6 +51,26 @@ class TrainingRunner(Protocol):
     def close(self) -> None: ...
 
 
+def check_rollouts_fit(runs: int, config, observation_size: int | None) -> None:
+    """ConfigError, before anything is built, when one iteration's rollouts of every run
+    cannot fit in memory: each transition holds at least the observation and the next one, a
+    reset observation drawn ahead for it (the compiled runner), and eight scalars (action,
+    log-probability, value, reward, end flags, head output), in float32. A host run checks
+    before its environments exist, so without the observations (`observation_size` None)."""
+    from pgax._checks import check_fits_in_memory
+
+    transitions = runs * config.num_envs * config.rollout_length
+    values = 8 if observation_size is None else 3 * observation_size + 8
+    each = ("at least 8 values each" if observation_size is None else
+            f"{values:,} values each with the observations")
+    check_fits_in_memory(
+        transitions * values * 4,
+        f"{runs:,} runs × num_envs {config.num_envs:,} × rollout_length "
+        f"{config.rollout_length:,} are {transitions:.3g} transitions in every rollout, of "
+        f"{each}", "lower num_envs, rollout_length or the number of runs (seeds × sweep "
+        "points)")
+
+
 def episode_metrics(return_sum, episodes, length_sum, xp=np) -> dict:
     """The mean return and length of the episodes that ended in an iteration (NaN if none),
     and how many ended: the one definition both runners report."""

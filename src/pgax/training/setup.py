@@ -103,6 +103,9 @@ def training_runner(env, config, schedule, *, seeds: int, seed: int, sweep: dict
             f"{env!r} is stepped on the host, one run at a time.")
     from pgax.envs.host import make_host
     from pgax.runners.host_training import HostTraining
+    from pgax.runners.protocol import check_rollouts_fit
+
+    check_rollouts_fit(seeds, config, None)
 
     def env_factory(count, env_seed, vectorization):
         return make_host(env, config.num_envs if count is None else count, seed=env_seed,
