@@ -39,6 +39,7 @@ from pgax._checks import (
     check_choice,
     check_count,
     check_discount,
+    check_flags,
     check_non_negative,
     check_step_size,
     validating,
@@ -102,6 +103,7 @@ class AgentConfig:
         """Every field's check (ConfigError naming the first bad one); subclasses extend it."""
         if not isinstance(self.network, NetworkConfig):
             raise ConfigError(f"network is {self.network!r}; it must be a NetworkConfig.")
+        check_flags(self)
         for name in ("num_envs", "rollout_length", "epochs", "minibatches"):
             check_count(name, getattr(self, name))
         check_step_size("learning_rate", self.learning_rate)

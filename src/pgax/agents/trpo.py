@@ -96,7 +96,7 @@ def conjugate_gradient(matvec, b, iterations: int):
 def split_actor(params):
     """(the actor's parameters — torso and policy head —, the rest)."""
     inner = params["params"]
-    actor = {k: inner[k] for k in ACTOR}
+    actor = {k: inner[k] for k in ACTOR if k in inner}  # no torso entry for hidden_sizes=()
     rest = {k: v for k, v in inner.items() if k not in ACTOR}
     return actor, rest
 

@@ -24,6 +24,7 @@ the value output.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
 from typing import Literal
 
@@ -210,7 +211,7 @@ class NetworkConfig:
         return self.core != "none"
 
     def __post_init__(self):
-        from pgax._checks import validating
+        from pgax._checks import check_flags, validating
 
         if not validating():
             return
@@ -226,7 +227,13 @@ class NetworkConfig:
             raise ConfigError(
                 f"hidden_sizes is {self.hidden_sizes!r}; it must be a sequence of integers >= 1.")
         object.__setattr__(self, "hidden_sizes", sizes)
-        if self.activation not in _ACTIVATIONS:
+        check_flags(self)
+        if isinstance(self.initial_log_std, bool) or not isinstance(
+                self.initial_log_std, int | float) or not math.isfinite(self.initial_log_std):
+            raise ConfigError(f"initial_log_std is {self.initial_log_std!r}; it must be a "
+                              "finite number (ln σ).")
+        # A tuple, not the dict: an unhashable value is then refused, not a TypeError.
+        if self.activation not in tuple(_ACTIVATIONS):
             raise ConfigError(f"activation is {self.activation!r}; it must be 'tanh' or 'relu'.")
         if self.std not in STD_MODES:
             raise ConfigError(f"std is {self.std!r}; it must be one of {', '.join(STD_MODES)}.")
@@ -237,6 +244,10 @@ class NetworkConfig:
             raise ConfigError(f"core_size is {self.core_size!r}; it must be an integer >= 1.")
         if isinstance(self.auxiliary, str):
             object.__setattr__(self, "auxiliary", (self.auxiliary,))
+        if not isinstance(self.auxiliary, tuple | list):
+            raise ConfigError(
+                f"auxiliary is {self.auxiliary!r}; it must list distinct targets from "
+                f"{', '.join(AUXILIARY_TARGETS)}, or be empty.")
         object.__setattr__(self, "auxiliary", tuple(self.auxiliary))
         unknown = [t for t in self.auxiliary if t not in AUXILIARY_TARGETS]
         if unknown or len(set(self.auxiliary)) != len(self.auxiliary):
@@ -504,7 +515,8 @@ def describe_mlp_actor(config: NetworkConfig, action: ActionSpec, params) -> Act
             f"{config.torso!r} and core {config.core!r}.")
     params = jax.device_get(params)
     params = params.get("params", params)
-    torso, head = params["actor_torso"], params["policy_head"]
+    # A torso with no hidden layers (hidden_sizes=(), a linear policy) has no parameters.
+    torso, head = params.get("actor_torso", {}), params["policy_head"]
     layers = tuple((torso[_dense_name(i)]["kernel"], torso[_dense_name(i)]["bias"])
                    for i in range(len(config.hidden_sizes)))
     mean = head[_dense_name(0)]
