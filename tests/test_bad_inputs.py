@@ -235,6 +235,19 @@ def test_non_finite_output_of_a_jax_environment_is_blamed_on_it(fault, normalize
             "2, run 0 of 2); the environment is at fault, not the learner.") in str(caught.value)
 
 
+def test_a_run_that_fails_before_its_first_evaluation_leaves_no_events(tmp_path):
+    board = tmp_path / "tensorboard"
+    board.mkdir()
+    earlier = board / "events.out.tfevents.1.earlier"
+    earlier.write_bytes(b"a run the user had")
+    with pytest.raises(pgax.TrainingError):
+        pgax.train("ppo", _faulty_jax_cartpole("reward"), 512, progress=False, evals=2,
+                   eval_episodes=1, num_envs=2, rollout_length=64, tensorboard=board,
+                   checkpoint=tmp_path / "run")
+    assert list(board.iterdir()) == [earlier] and earlier.read_bytes() == b"a run the user had"
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_learner_gone_nan_on_a_jax_environment_is_still_the_learner():
     # Continuous actions from NaN parameters are NaN, and so is what the environment makes of
     # them: that is the learner's divergence, not an environment fault.
@@ -291,3 +304,23 @@ def test_the_cli_reports_a_write_failure_in_one_sentence(tmp_path, monkeypatch, 
     error = capsys.readouterr().err
     assert "could not write" in error and "Read-only file system" in error
     assert "Traceback" not in error and error.count("pgax: error:") == 1
+
+
+@pytest.mark.parametrize("progress, why", [
+    ({}, "'chunks'"),
+    ({"chunks": 2}, "'steps'"),
+    ({"chunks": 2, "steps": 256, "finished": "yes"}, "finished is 'yes'"),
+    ({"chunks": 3, "steps": 256}, "3 chunks but 2 evaluation steps and 2 evaluations"),
+    ({"chunks": 2, "steps": 300}, "the evaluation steps do not end at the steps done"),
+    ({"chunks": True, "steps": 256}, "chunks is True"),
+])
+def test_a_checkpoints_progress_is_validated_as_a_whole(progress, why):
+    import numpy as np
+
+    from pgax.training.trainer import check_progress
+
+    history = {"eval_steps": np.array([128, 256]), "eval_returns": np.ones((2, 1, 1))}
+    with pytest.raises(pgax.CheckpointError) as caught:
+        check_progress("run/checkpoint.safetensors", progress, history)
+    assert str(caught.value) == ("checkpoint run/checkpoint.safetensors has an inconsistent "
+                                 f"description of its run ({why}); nothing was loaded.")

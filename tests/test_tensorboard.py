@@ -37,9 +37,13 @@ def test_a_host_run_logs_as_a_compiled_one_does(tmp_path):
                                run.eval_returns[:, 1].mean(axis=1), rtol=1e-6)
 
 
-def test_a_resumed_run_holds_every_evaluation_exactly_once(tmp_path):
-    # Interrupted after the checkpoint of the second evaluation and before TensorBoard saw
-    # it (the checkpoint is written first): the resumed run's events still have every point.
+@pytest.mark.parametrize("killed", ["before the checkpoint", "after the checkpoint"])
+def test_a_resumed_run_holds_every_evaluation_exactly_once(tmp_path, monkeypatch, killed):
+    # Interrupted at the second evaluation, after TensorBoard flushed it (it runs before the
+    # checkpoint) and either before the checkpoint holds it or after: the resumed run's
+    # events have every point exactly once.
+    from pgax.training.trainer import Trainer
+
     small = dict(evals=4, eval_episodes=2, progress=False, num_envs=4, rollout_length=32,
                  checkpoint=tmp_path, tensorboard=tmp_path / "tb")
     seen = []
@@ -52,9 +56,23 @@ def test_a_resumed_run_holds_every_evaluation_exactly_once(tmp_path):
         if len(seen) == 2:
             raise Stop
 
-    with pytest.raises(Stop):
-        train("ppo", "CartPole-v1", 4096, on_eval=stop_at_second, **small)
-    assert [s for s, _ in read_scalars(tmp_path / "tb")["eval/return_mean"]] == [1024]
+    if killed == "before the checkpoint":
+        save = Trainer.save_checkpoint
+
+        def save_once(trainer, *args, **kwargs):
+            if seen:
+                raise Stop
+            seen.append(1)
+            save(trainer, *args, **kwargs)
+
+        with monkeypatch.context() as patch:
+            patch.setattr(Trainer, "save_checkpoint", save_once)
+            with pytest.raises(Stop):
+                train("ppo", "CartPole-v1", 4096, **small)
+    else:
+        with pytest.raises(Stop):
+            train("ppo", "CartPole-v1", 4096, on_eval=stop_at_second, **small)
+    assert [s for s, _ in read_scalars(tmp_path / "tb")["eval/return_mean"]] == [1024, 2048]
     run = train("ppo", "CartPole-v1", 4096, resume=True, **small)
     scalars = read_scalars(tmp_path / "tb")
     points = scalars["eval/return_mean"]

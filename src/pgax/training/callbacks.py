@@ -11,8 +11,9 @@
 A callback overrides any of `on_start(trainer)`, `on_iterations(trainer, steps)` (a host
 runner reports inside a chunk, for a smooth progress bar), `on_evaluation(event)` and
 `on_end(trainer)`. Callbacks run in the order of their `order` (lower first; equal orders
-keep the order given): stopping rules first (−100), then the checkpoint (−50, so that it is
-written before any user code runs), the user's at 0, the progress bar at 50.
+keep the order given): stopping rules first (−100), TensorBoard (−75, its events flushed
+before the checkpoint of the same evaluation), then the checkpoint (−50, so that it is written
+before any user code runs), the user's at 0, the progress bar at 50.
 """
 
 from __future__ import annotations
@@ -140,34 +141,40 @@ class ProgressBar(Callback):
 class TensorBoard(Callback):
     """TensorBoard event files in `directory` as training goes (pgax.io.tensorboard):
     `train/NAME` averaged over runs, `train_runs/NAME/run_R` per run, `eval/...`. A resumed
-    run rewrites them from the checkpoint's history, so every point is there exactly once."""
+    run rewrites them from the checkpoint's history, so every point is there exactly once.
+
+    Nothing is opened, and no earlier event file removed, until the first evaluation: a run
+    that fails before it leaves the directory as it was."""
+
+    order = -75
 
     def __init__(self, directory):
         self.directory = Path(directory)
         self.log = None
 
-    def on_start(self, trainer) -> None:
-        if trainer.first_chunk >= trainer.schedule.chunks:
-            return  # a finished run resumed: nothing to add
+    def _open(self, trainer) -> None:
         from pgax.io.tensorboard import TensorBoardLog
 
         if self.directory.is_dir():
             # Written afresh: a replaced run's events would show as a second run, and a
-            # resumed run's file may lack the evaluation at which it was killed (the
-            # checkpoint is written first) or hold one the checkpoint never reached.
+            # resumed run's file may hold an evaluation the checkpoint never reached (this
+            # callback flushes before the checkpoint is written) or lack one.
             for old in self.directory.glob("events.out.tfevents.*"):
                 old.unlink()
         self.log = TensorBoardLog(self.directory, trainer.schedule.steps_per_iteration,
                                   trainer.runner.runs)
-        history = trainer.history
-        if history.eval_steps:  # resumed: every point so far, from the checkpoint, once
-            self.log.iterations(0, history.metrics())
-            for steps, returns in zip(history.eval_steps, history.eval_returns, strict=True):
+        earlier = trainer.history.eval_steps[:-1]  # the evaluation being handled is logged next
+        if earlier:  # resumed: every point before it, from the checkpoint, once
+            chunk = trainer.schedule.chunk
+            metrics = {name: values[:len(earlier) * chunk]
+                       for name, values in trainer.history.metrics().items()}
+            self.log.iterations(0, metrics)
+            for steps, returns in zip(earlier, trainer.history.eval_returns, strict=False):
                 self.log.evaluation(steps, returns)
 
     def on_evaluation(self, event: Evaluation) -> None:
         if self.log is None:
-            return
+            self._open(event.trainer)
         self.log.iterations(event.index * event.trainer.schedule.chunk, event.metrics)
         self.log.evaluation(event.steps, event.returns)
 
