@@ -131,8 +131,10 @@ def _size(count: float) -> str:
 def check_fits_in_memory(needed_bytes: float, what: str, advice: str) -> None:
     """ConfigError when `needed_bytes` (a lower bound of what the work will hold at once)
     exceed the memory available, before any of it is computed: `what` says what needs it
-    ("runs is 100000000: gradient-bandit keeps 54 kB per run"), `advice` what to lower."""
+    ("runs is 100000000: gradient-bandit keeps 54 kB per run"), `advice` what to lower (or a
+    function of the bytes available that says it)."""
     available = available_memory_bytes()
     if available is not None and needed_bytes > available:
+        advice = advice(available) if callable(advice) else advice
         raise ConfigError(f"{what}, {_size(needed_bytes)} in all, and this machine has "
                           f"{_size(available)} available; {advice}.")

@@ -69,7 +69,8 @@ def run(name: str, runs: int | None = None, out=None, seed: int = 0, show_progre
         raise ConfigError(f"runs is {runs!r}; it must be an integer >= 2 (a mean and a band).")
     per_run = BYTES_PER_RUN[name]
     check_fits_in_memory(runs * per_run, f"runs is {runs:,}: {name} holds about "
-                         f"{per_run / 1e3:,.0f} kB per run", "lower runs")
+                         f"{per_run / 1e3:,.0f} kB per run",
+                         lambda available: f"at most {int(available // per_run):,} runs fit")
     return function(runs=runs, seed=seed, out=out, show_progress=show_progress)
 
 
