@@ -265,3 +265,48 @@ def test_bad_learner_configs_name_the_field():
     with pytest.raises(ConfigError, match="value function"):
         learners.Reinforce(envs.ShortCorridor(), corridor_policy(),
                            learners.ReinforceConfig(baseline_learning_rate=0.1))
+
+
+def test_one_step_actor_critic_matches_a_hand_computed_two_step_episode():
+    # S&B §13.5's box, step by step by hand on a two-step episode of the observed corridor
+    # (cut by a time limit of 2, so the second step bootstraps on its last state), with
+    # non-zero starting θ and w so that every term of both updates matters.
+    env, params = envs.make("ShortCorridor-observed")
+    params = params.replace(max_steps_in_episode=2)
+    policy = nets.TabularSoftmax(3, 2, state_of=nets.argmax_index)
+    value = nets.TabularValue(3, state_of=nets.argmax_index)
+    alpha, beta, gamma = 0.3, 0.5, 0.9
+    learner = learners.ActorCritic(env, policy, value, learners.ActorCriticConfig(
+        actor_learning_rate=alpha, critic_learning_rate=beta, gamma=gamma))
+    theta0 = np.array([[0.2, -0.1], [0.4, 0.0], [-0.3, 0.1]], np.float32)
+    w0 = np.array([-2.0, -1.5, -0.5], np.float32)
+    seen = set()
+    for seed in range(12):
+        state = learner.init(jax.random.PRNGKey(seed), params)
+        state = state._replace(policy_params=jnp.asarray(theta0), value_params=jnp.asarray(w0))
+        # The learner's own draws, replayed: its key, then (key, action, step) per step.
+        key, reset_key = jax.random.split(state.key)
+        obs, env_state = env.reset(reset_key, params)
+        theta, w = theta0.astype(np.float64), w0.astype(np.float64)
+        discount_power = 1.0
+        cells = []
+        for _ in range(2):
+            key, action_key, step_key = jax.random.split(key, 3)
+            s = int(np.argmax(np.asarray(obs)))
+            a = int(policy.distribution(jnp.asarray(theta, jnp.float32), obs).sample(
+                seed=action_key))
+            obs, env_state, reward, terminated, _ = env.step_env(step_key, env_state, a, params)
+            s_next = int(np.argmax(np.asarray(obs)))
+            delta = float(reward) + (0.0 if bool(terminated) else gamma * w[s_next]) - w[s]
+            pi = np.exp(theta[s]) / np.exp(theta[s]).sum()
+            score = np.eye(2)[a] - pi  # ∇_θ[s] ln softmax(θ[s])[a]
+            w[s] += beta * delta
+            theta[s] += alpha * discount_power * delta * score
+            discount_power *= gamma
+            cells.append((s, a))
+        seen.add(tuple(cells))
+        after, metrics = learner.run(state, params, 1)
+        assert int(metrics.lengths[0]) == 2
+        np.testing.assert_allclose(after.value_params, w, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(after.policy_params, theta, rtol=1e-5, atol=1e-6)
+    assert len(seen) >= 3  # several action sequences were checked, not one
