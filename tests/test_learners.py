@@ -227,7 +227,7 @@ def test_gaussian_policy_finds_the_optimum_of_a_continuous_bandit(std, learning_
         assert np.all(np.asarray(state.policy_params["log_std"]) < -1.0)
 
 
-def test_hill_climbing_and_es_ascend_the_exact_and_the_sampled_objective():
+def test_hill_climbing_es_and_the_ga_ascend_the_exact_and_the_sampled_objective():
     env, params = envs.make("ShortCorridor")
     policy = corridor_policy()
     keys = jax.random.split(jax.random.PRNGKey(0), 8)
@@ -237,12 +237,34 @@ def test_hill_climbing_and_es_ascend_the_exact_and_the_sampled_objective():
     assert start == pytest.approx(float(mdp.short_corridor_start_value(0.05)), rel=1e-4)
     for search in (learners.HillClimbing(exact, learners.HillClimbingConfig(noise_std=0.5)),
                    learners.EvolutionStrategy(exact),
-                   learners.EvolutionStrategy(learners.SampledReturn(env, policy, episodes=2))):
+                   learners.EvolutionStrategy(learners.SampledReturn(env, policy, episodes=2)),
+                   learners.GeneticAlgorithm(exact),
+                   learners.GeneticAlgorithm(learners.SampledReturn(env, policy, episodes=2))):
         state = jax.vmap(search.init, (0, None, 0))(keys, params, theta0)
         run = jax.jit(jax.vmap(search.run, (0, None, None)), static_argnums=2)
         final, _ = run(state, params, 60)
         values = jax.vmap(lambda th: exact(th, params))(final.policy_params)
         assert float(values.mean()) > -14.0, (search, values)  # from −82.1; optimum −11.66
+
+
+def test_a_generation_keeps_its_elites_and_breeds_from_the_best_parents_only():
+    config = learners.GeneticAlgorithmConfig(population=6, parents=2, elites=1,
+                                             crossover_rate=1.0, mutation_std=1e-6)
+    population = jnp.arange(6.0)[:, None] * jnp.ones((6, 50))  # member i has every gene = i
+    fitness = jnp.array([0.0, 5.0, 1.0, 4.0, 2.0, 3.0])  # best: member 1, then member 3
+    children = np.asarray(learners.next_generation(jax.random.PRNGKey(0), population, fitness,
+                                                   config))
+    assert children.shape == (6, 50)
+    np.testing.assert_array_equal(children[0], np.full(50, 1.0))  # the elite, unchanged
+    genes = np.round(children[1:])
+    assert set(np.unique(genes)) <= {1.0, 3.0}  # only the two best breed
+    mixed = [(row == 1.0).any() and (row == 3.0).any() for row in genes]
+    assert any(mixed)  # uniform crossover mixed the parents' genes
+    assert np.abs(children[1:] - genes).max() < 1e-4  # and mutation moved them by ~σ
+    with pytest.raises(ConfigError, match="elites is 6"):
+        learners.GeneticAlgorithmConfig(population=6, elites=6)
+    with pytest.raises(ConfigError, match="crossover_rate is 2"):
+        learners.GeneticAlgorithmConfig(crossover_rate=2)
 
 
 def test_centered_ranks_are_invariant_to_monotone_transforms():
@@ -310,3 +332,34 @@ def test_one_step_actor_critic_matches_a_hand_computed_two_step_episode():
         np.testing.assert_allclose(after.value_params, w, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(after.policy_params, theta, rtol=1e-5, atol=1e-6)
     assert len(seen) >= 3  # several action sequences were checked, not one
+
+
+@pytest.mark.parametrize("critic_loss", ["semi_gradient", "residual"])
+def test_semi_gradient_and_residual_critics_reach_their_closed_form_fixed_points(critic_loss):
+    # The aliased corridor with one constant feature, π(right) = 0.6 held fixed: TD's fixed
+    # point is v(s0) = −E[T] = −11.67, the residual gradient's the minimiser of E[δ²], −1
+    # (every step has δ = −1 but the last, δ = −1 − w).
+    from pgax.learners.actor_critic import residual_fixed_point, td_fixed_point
+
+    env, params = envs.make("ShortCorridor")
+    policy = nets.ActionFeatureSoftmax(lambda o: jnp.eye(2), 2,
+                                       initial_theta=(0.0, -math.log(1.5)))
+    pi = np.asarray(mdp.short_corridor_policy(jnp.array([0.0, -math.log(1.5)])))
+    with jax.enable_x64(True):
+        fixed = {"semi_gradient": float(td_fixed_point(mdp.short_corridor(), pi,
+                                                        np.ones((4, 1)))[0]),
+                 "residual": float(residual_fixed_point(mdp.short_corridor(), pi,
+                                                        np.ones((4, 1)))[0])}
+    assert fixed["semi_gradient"] == pytest.approx(-35 / 3)  # E[T] at p = 0.6
+    assert fixed["residual"] == pytest.approx(-1.0)
+    learner = learners.ActorCritic(env, policy, nets.LinearValue(), learners.ActorCriticConfig(
+        actor_learning_rate=1e-12, critic_learning_rate=0.01, gamma=1.0,
+        critic_loss=critic_loss))
+    keys = jax.random.split(jax.random.PRNGKey(0), 16)
+    state = jax.vmap(learner.init, (0, None))(keys, params)
+    final, _ = jax.jit(jax.vmap(learner.run, (0, None, None)), static_argnums=2)(
+        state, params, 400)
+    learned = float(np.mean(final.value_params["weights"]))
+    assert learned == pytest.approx(fixed[critic_loss], abs=0.6), learned
+    other = fixed["residual" if critic_loss == "semi_gradient" else "semi_gradient"]
+    assert abs(learned - other) > 5

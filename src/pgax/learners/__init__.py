@@ -19,13 +19,17 @@ from pgax.learners.gradient_free import (
     EvolutionStrategy,
     EvolutionStrategyConfig,
     ExactObjective,
+    GeneticAlgorithm,
+    GeneticAlgorithmConfig,
     HillClimbing,
     HillClimbingConfig,
+    PopulationState,
     SampledReturn,
     SearchMetrics,
     SearchState,
     centered_ranks,
     exact_objective,
+    next_generation,
 )
 from pgax.learners.reinforce import Reinforce, ReinforceConfig
 
@@ -40,9 +44,12 @@ __all__ = [
     "EvolutionStrategy",
     "EvolutionStrategyConfig",
     "ExactObjective",
+    "GeneticAlgorithm",
+    "GeneticAlgorithmConfig",
     "HillClimbing",
     "HillClimbingConfig",
     "LearnerState",
+    "PopulationState",
     "Pulls",
     "Reinforce",
     "ReinforceConfig",
@@ -52,5 +59,6 @@ __all__ = [
     "centered_ranks",
     "collect_episode",
     "exact_objective",
+    "next_generation",
     "reward_to_go",
 ]

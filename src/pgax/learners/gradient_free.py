@@ -1,4 +1,5 @@
-"""Gradient-free policy search on the same objectives: hill climbing and an evolution strategy.
+"""Gradient-free policy search on the same objectives: hill climbing, an evolution strategy and
+a genetic algorithm.
 
 The lecture's point: J(θ) can be optimised without its gradient, by perturbing θ and keeping
 what scores better — simple, parallel, and sample-hungry. Both learners search the flattened
@@ -11,6 +12,12 @@ objective of the tabular model (`ExactObjective`: J from `pgax.mdp`, noise-free)
 - Evolution strategy (Salimans et al. 2017, "Evolution Strategies as a Scalable Alternative
   to RL", Algorithm 1 with antithetic sampling and centred-rank fitness shaping):
   θ ← θ + α/(nσ) Σ_i F̃_i ε_i, ε_i ~ N(0, I), the population being ±ε pairs.
+- Genetic algorithm (Holland 1975; the truncation-selection GA of Such et al. 2017, "Deep
+  Neuroevolution", with uniform crossover added): a population of parameter vectors; each
+  generation scores every member, keeps the `elites` best unchanged, and fills the rest with
+  children of two parents drawn from the `parents` best — each gene from either parent with
+  probability ½ (with probability `crossover_rate`, else a copy of the first) — mutated by
+  σε. The current θ is the best member of the last scoring.
 """
 
 from __future__ import annotations
@@ -105,6 +112,31 @@ class EvolutionStrategyConfig:
             )
 
 
+@dataclasses.dataclass(frozen=True)
+class GeneticAlgorithmConfig:
+    population: int = 20  # members per generation
+    parents: int = 5  # truncation selection: parents are drawn from the best `parents`
+    elites: int = 1  # the best members carried over unchanged
+    crossover_rate: float = 0.5  # probability that a child mixes two parents
+    mutation_std: float = 0.3  # σ of the Gaussian mutation
+
+    def __post_init__(self):
+        check_count("population", self.population)
+        check_count("parents", self.parents)
+        if not isinstance(self.elites, int) or isinstance(self.elites, bool) or \
+                not 0 <= self.elites < self.population:
+            raise ConfigError(f"elites is {self.elites!r}; it must be an integer in "
+                              f"[0, population) = [0, {self.population}).")
+        if self.parents > self.population:
+            raise ConfigError(f"parents is {self.parents}; it must be at most population "
+                              f"({self.population}).")
+        if not isinstance(self.crossover_rate, int | float) or isinstance(
+                self.crossover_rate, bool) or not 0.0 <= self.crossover_rate <= 1.0:
+            raise ConfigError(f"crossover_rate is {self.crossover_rate!r}; it must be a "
+                              "number in [0, 1].")
+        check_step_size("mutation_std", self.mutation_std)
+
+
 class SearchState(NamedTuple):
     policy_params: object
     key: jax.Array
@@ -178,3 +210,58 @@ class EvolutionStrategy(_Search):
                     SearchMetrics(fitness.mean(), (i + 1) * cost))
 
         return jax.lax.scan(iteration, state, jnp.arange(num_iterations))
+
+
+class PopulationState(NamedTuple):
+    """A genetic algorithm's state: the best member of the last scoring as `policy_params`
+    (as the other searches' θ), and the whole population, flattened [P, D]."""
+
+    policy_params: object
+    population: jax.Array
+    key: jax.Array
+
+
+def next_generation(key, population, fitness, config: GeneticAlgorithmConfig):
+    """Elites, then children of truncation-selected parents by uniform crossover and Gaussian
+    mutation: [P, D] from the scored [P, D] population."""
+    order = jnp.argsort(-fitness)
+    elites = population[order[:config.elites]]
+    children = config.population - config.elites
+    pick_key, mix_key, cross_key, mutate_key = jax.random.split(key, 4)
+    parents = population[order[:config.parents]][
+        jax.random.randint(pick_key, (2, children), 0, config.parents)]
+    genes = jax.random.bernoulli(mix_key, 0.5, parents[0].shape)
+    crosses = jax.random.bernoulli(cross_key, config.crossover_rate, (children, 1))
+    child = jnp.where(genes & crosses, parents[1], parents[0])
+    child = child + config.mutation_std * jax.random.normal(mutate_key, child.shape)
+    return jnp.concatenate([elites, child])
+
+
+@dataclasses.dataclass(frozen=True)
+class GeneticAlgorithm:
+    fitness: object
+    config: GeneticAlgorithmConfig = GeneticAlgorithmConfig()
+
+    def init(self, key, env_params, policy_params) -> PopulationState:
+        """The given θ and `population − 1` mutations of it."""
+        flat, _ = ravel_pytree(policy_params)
+        key, noise_key = jax.random.split(key)
+        noise = self.config.mutation_std * jax.random.normal(
+            noise_key, (self.config.population - 1, flat.shape[0]))
+        return PopulationState(policy_params, jnp.concatenate([flat[None], flat + noise]), key)
+
+    def run(self, state: PopulationState, env_params, num_iterations: int):
+        config = self.config
+        cost = config.population * self.fitness.episodes_per_evaluation
+        _, unravel = ravel_pytree(state.policy_params)
+
+        def generation(state, i):
+            key, eval_key, breed_key = jax.random.split(state.key, 3)
+            fitness = jax.vmap(lambda c, k: self.fitness(unravel(c), env_params, k))(
+                state.population, jax.random.split(eval_key, config.population))
+            best = unravel(state.population[jnp.argmax(fitness)])
+            population = next_generation(breed_key, state.population, fitness, config)
+            return (PopulationState(best, population, key),
+                    SearchMetrics(jnp.max(fitness), (i + 1) * cost))
+
+        return jax.lax.scan(generation, state, jnp.arange(num_iterations))
