@@ -27,6 +27,8 @@ from pgax.io.progress import run_vmapped
 from pgax.learners import (
     EvolutionStrategy,
     EvolutionStrategyConfig,
+    GeneticAlgorithm,
+    GeneticAlgorithmConfig,
     HillClimbing,
     HillClimbingConfig,
     Reinforce,
@@ -147,7 +149,8 @@ def run_baseline(runs: int = 100, episodes: int = 1000, seed: int = 0, out=None,
 
 def run_gradient_free(runs: int = 100, episodes: int = 1000, seed: int = 0, out=None,
                       show_progress=True):
-    """Hill climbing and an evolution strategy (sampled-return fitness) against REINFORCE,
+    """Hill climbing, an evolution strategy and a genetic algorithm (sampled-return fitness)
+    against REINFORCE,
     each given `episodes` episodes; y = the exact v_π(s0) of the current θ."""
     env, policy = ShortCorridor(), corridor_policy()
     env_params = env.default_params
@@ -187,6 +190,16 @@ def run_gradient_free(runs: int = 100, episodes: int = 1000, seed: int = 0, out=
     x, values = trace(es, jax.vmap(es.init, (0, None, 0))(keys, env_params, theta0),
                       iterations, 25, es_config.population, "ES")
     curves.append(Curve.over_runs("evolution strategy (n = 10, σ = 0.5, α = 0.5)", x, values))
+
+    ga_fitness = SampledReturn(env, policy, episodes=1)
+    ga_config = GeneticAlgorithmConfig(population=10, parents=3, elites=1, crossover_rate=0.5,
+                                       mutation_std=0.3)
+    ga = GeneticAlgorithm(ga_fitness, ga_config)
+    iterations = max(1, episodes // ga_config.population)
+    x, values = trace(ga, jax.vmap(ga.init, (0, None, 0))(keys, env_params, theta0),
+                      iterations, 25, ga_config.population, "GA")
+    curves.append(Curve.over_runs("genetic algorithm (n = 10, 3 parents, 1 elite, σ = 0.3)", x,
+                                  values))
 
     for curve in curves:
         finals[curve.label] = float(curve.y[-1])
