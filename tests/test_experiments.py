@@ -136,3 +136,27 @@ def test_off_policy_lag_shows_importance_sampling_variance_growing_with_the_lag(
     assert by["vtrace k=0"]["final_return_mean"] > 100  # a random policy: about 22
     for name in ("off-policy-lag.png", "curves.csv", "summary.json"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+@pytest.mark.learning
+def test_estimator_bias_variance_shows_the_trade_off_and_a_downhill_critic(tmp_path):
+    summary = _run("estimator-bias-variance", tmp_path, runs=4000)
+    rows = summary["estimates"]
+
+    def value(problem, critic, estimator, field):
+        (row,) = [r for r in rows if r["problem"].startswith(problem)
+                  and r["critic"] == critic and r["estimator"] == estimator]
+        return row[field]
+
+    for problem in ("short corridor", "random MDP"):
+        for n in ("1", "2", "4", "8", "∞"):
+            assert value(problem, "exact critic", f"n-step, n = {n}", "bias") < 1e-8
+        wrong = [value(problem, "wrong critic", f"n-step, n = {n}", "bias")
+                 for n in ("1", "2", "4", "8")]
+        assert wrong == sorted(wrong, reverse=True) and wrong[0] > 0.1
+        variances = [value(problem, "exact critic", f"gae, λ = {lam}", "variance")
+                     for lam in ("0", "0.5", "0.9", "1")]
+        assert variances == sorted(variances)
+    corridor = summary["problems"]["short corridor"]["downhill_case"]
+    assert corridor["cosine"] < -0.99 and corridor["sampled_mean_dot_true_gradient"] < 0
+    assert summary["problems"]["random MDP (γ = 0.9)"]["downhill_case"]["cosine"] < 0

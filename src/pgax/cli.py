@@ -323,6 +323,7 @@ class Solve:
 EXPERIMENT_NAMES = Literal[
     "gradient-bandit", "short-corridor-reinforce", "short-corridor-baseline",
     "aliased-gridworld", "rock-paper-scissors", "gradient-free", "off-policy-lag",
+    "estimator-bias-variance",
 ]
 
 
@@ -330,14 +331,17 @@ EXPERIMENT_NAMES = Literal[
 class Experiment:
     """Reproduce a figure of the lecture or the textbook: gradient-bandit (S&B Fig 2.5),
     short-corridor-reinforce (Fig 13.1), short-corridor-baseline (Fig 13.2), aliased-gridworld,
-    rock-paper-scissors, gradient-free (hill climbing and ES vs REINFORCE), off-policy-lag (IMPALA
-    with lagging actors: V-trace, importance sampling, no correction). Writes NAME.png,
-    curves.csv and summary.json to --out and prints a table."""
+    rock-paper-scissors, gradient-free (hill climbing, ES and a GA vs REINFORCE), off-policy-lag
+    (IMPALA with lagging actors: V-trace, importance sampling, no correction),
+    estimator-bias-variance (bias² and variance of n-step and GAE advantages against the exact
+    gradient, with the exact and a wrong critic). Writes NAME.png, curves.csv and summary.json
+    to --out and prints a table."""
 
     name: tyro.conf.Positional[EXPERIMENT_NAMES]
     """which experiment to run"""
     runs: int | None = None
-    """independent runs, vmapped (default: 2000 for gradient-bandit, 100 for the others)"""
+    """independent runs, vmapped (default: 2000 for gradient-bandit, 4 for off-policy-lag, 100
+    for the others); for estimator-bias-variance, sampled episodes per estimator (20000)"""
     out: Path | None = None
     """output directory (default: runs/NAME)"""
     seed: int = 0

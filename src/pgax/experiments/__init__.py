@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 from pgax.experiments import (
     aliased_gridworld,
+    estimator_bias_variance,
     gradient_bandit,
     off_policy_lag,
     rock_paper_scissors,
@@ -33,6 +34,9 @@ EXPERIMENTS: dict[str, tuple[Callable, int, str]] = {
                             "self-play, an exploiter and a fixed opponent"),
     "gradient-free": (short_corridor.run_gradient_free, 100,
                       "hill climbing and ES against REINFORCE on the same episode budget"),
+    "estimator-bias-variance": (estimator_bias_variance.run, 20_000,
+                                "bias² and variance of n-step and GAE advantages against the "
+                                "exact gradient; --runs is episodes per estimator"),
     "off-policy-lag": (off_policy_lag.run, 4,
                        "IMPALA with the behaviour policy k updates behind: V-trace, "
                        "importance sampling, no correction"),
@@ -40,9 +44,10 @@ EXPERIMENTS: dict[str, tuple[Callable, int, str]] = {
 
 
 # Peak memory per run, the slope of the peak resident size between 64 and 512 runs (2 and 6
-# for off-policy-lag) measured on Linux with jaxlib 0.10: what `runs` is checked against
-# before anything is computed (--runs 100000000 of gradient-bandit used to compute for 89 s
-# and die out of memory).
+# for off-policy-lag; 4000 and 20000 episodes for estimator-bias-variance, whose runs are
+# episodes) measured on Linux with jaxlib 0.10: what `runs` is checked against before
+# anything is computed (--runs 100000000 of gradient-bandit used to compute for 89 s and die
+# out of memory).
 BYTES_PER_RUN = {
     "gradient-bandit": 55e3,
     "short-corridor-reinforce": 146e3,
@@ -51,6 +56,7 @@ BYTES_PER_RUN = {
     "rock-paper-scissors": 1.07e6,
     "gradient-free": 279e3,
     "off-policy-lag": 5.6e6,
+    "estimator-bias-variance": 86e3,
 }
 
 
