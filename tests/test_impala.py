@@ -122,3 +122,25 @@ def test_the_policy_gradient_variance_is_that_of_the_environments_own_estimates(
     assert float(got) > 0
     _, metrics = agent.update(state, batch, jax.random.PRNGKey(2))
     np.testing.assert_allclose(metrics["policy_gradient_variance"], got, rtol=1e-5)
+
+
+def test_a_likelihood_ratio_lambda_cuts_the_trace_where_the_action_is_unlikely():
+    # λ_t = λ · min(1, π/μ), per step, against core.vtrace given those λ_t by hand.
+    agent = _agent(clip_rho=1.5, clip_c=0.9, vtrace_lambda=0.8,
+                   trace_lambda="likelihood_ratio")
+    constant = _agent(clip_rho=1.5, clip_c=0.9, vtrace_lambda=0.8)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    batch = _batch(agent, state, jax.random.PRNGKey(1), behaviour_shift=0.7)
+    advantages, targets, _ = agent.advantages(state, batch)
+    outputs, values = agent.policy_outputs(state.params, batch.observations.reshape(-1, 4))
+    log_pi = jax.nn.log_softmax(outputs.reshape(5, 2, 3))
+    log_pi = log_pi[jnp.arange(5)[:, None], jnp.arange(2)[None], batch.actions]
+    ratios = jnp.exp(log_pi - batch.log_probs)
+    step_lambdas = 0.8 * jnp.minimum(1.0, ratios)
+    assert float(step_lambdas.min()) < 0.7 and float(step_lambdas.max()) == pytest.approx(0.8)
+    out = vtrace(batch.rewards, 0.99 * jnp.ones((5, 2)), values.reshape(5, 2),
+                 agent.next_values(state, batch), ratios, step_lambdas, 1.5, 0.9)
+    np.testing.assert_allclose(advantages, out.pg_advantages, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(targets, out.targets, rtol=1e-5, atol=1e-5)
+    unchanged, _, _ = constant.advantages(state, batch)
+    assert float(jnp.max(jnp.abs(unchanged - advantages))) > 1e-3  # the cut changed them

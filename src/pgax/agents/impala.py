@@ -69,6 +69,9 @@ class IMPALAConfig(AgentConfig):
     """c̄ of V-trace: the ratio's cap in its traces"""
     vtrace_lambda: float = 1.0
     """λ of V-trace's traces c_i = λ min(c̄, ρ_i)"""
+    trace_lambda: Literal["constant", "likelihood_ratio"] = "constant"
+    """λ_t per step: vtrace_lambda everywhere, or vtrace_lambda · min(1, π/μ) — the lecture's
+    "λ as a bootstrap switch": bootstrap where the action is unlikely under π"""
     entropy_coef: float = 0.01
     """weight c_H of the entropy bonus"""
     policy_lag: int = 0
@@ -86,6 +89,7 @@ class IMPALAConfig(AgentConfig):
         super().check()
         check_entropy(self)
         check_choice("correction", self.correction, CORRECTIONS)
+        check_choice("trace_lambda", self.trace_lambda, ("constant", "likelihood_ratio"))
         check_step_size("clip_rho", self.clip_rho)
         check_step_size("clip_c", self.clip_c)
         if not 0.0 <= self.vtrace_lambda <= 1.0:
@@ -93,6 +97,16 @@ class IMPALAConfig(AgentConfig):
         check_count_or_zero("policy_lag", self.policy_lag)
         check_one_step_per_batch(self, "IMPALA's learner takes one step per batch (its "
                                  "returns use the parameters of that step)")
+
+
+def step_lambdas(config: IMPALAConfig, ratios):
+    """λ_t for V-trace: the constant `vtrace_lambda`, or `vtrace_lambda` · min(1, ρ_t) with
+    ρ_t = π(A_t|S_t)/μ(A_t|S_t) — the trace is cut where the target policy finds the
+    behaviour's action unlikely (Lecture 6, λ as a bootstrap switch; the same cut as
+    Retrace's c_t = λ min(1, ρ_t), Munos et al. 2016)."""
+    if config.trace_lambda == "likelihood_ratio":
+        return config.vtrace_lambda * jnp.minimum(1.0, ratios)
+    return config.vtrace_lambda
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,7 +135,7 @@ class IMPALAAgent(LaggedActing, ActorCriticAgent):
         else:
             used = ratios if config.correction == "vtrace" else jnp.ones_like(ratios)
             traced = vtrace(batch.rewards, discounts, values, next_values, used,
-                            config.vtrace_lambda, config.clip_rho, config.clip_c,
+                            step_lambdas(config, ratios), config.clip_rho, config.clip_c,
                             truncated=truncated)
             advantages, targets = traced.pg_advantages, traced.targets
         weights = (jnp.ones_like(advantages) if batch.valid is None
