@@ -85,11 +85,11 @@ def steps_for(algo: str, drawn: dict) -> int:
 
 
 # PGAX_CONFIG_EXAMPLES=N searches N fresh random examples (a longer hunt, done by hand);
-# CI replays the same 60 every time.
+# CI replays the same 30 every time (60 took 95 s of a fresh-clone CI run on 2 cores).
 EXAMPLES = os.environ.get("PGAX_CONFIG_EXAMPLES")
 
 
-@settings(max_examples=int(EXAMPLES or 60), deadline=None, derandomize=not EXAMPLES,
+@settings(max_examples=int(EXAMPLES or 30), deadline=None, derandomize=not EXAMPLES,
           suppress_health_check=[HealthCheck.too_slow])
 @given(overrides())
 def test_any_overrides_train_a_tiny_run_or_raise_config_error(drawn):
