@@ -586,3 +586,54 @@ def test_a_cnn_agent_trains_in_compiled_iterations_to_the_one_program_result():
         lambda key: runner.init(key, iterations, {}), k))(keys).agent.params)
     assert max(float(np.abs(np.asarray(a) - np.asarray(b)).max())
                for a, b in zip(found, initial, strict=True)) > 1e-4
+
+
+def test_the_residual_critic_adds_the_gradient_through_the_next_states_value():
+    # ∇ ½(G(w) − v_w(S))² − ∇ ½(sg G − v_w(S))² = ∇ ½(G(w) − sg v(S))², G = R + γ_t v_w(S').
+    from pgax.agents.base import Minibatch
+    from pgax.spaces import ActionSpec
+
+    spec = ActionSpec("discrete", num_actions=2)
+    residual = agents.make_agent(agents.make_config(
+        "a2c", num_envs=2, rollout_length=4, critic_loss="residual", hidden_sizes=(8,)),
+        spec, (3,))
+    semi = agents.make_agent(agents.make_config("a2c", num_envs=2, rollout_length=4,
+                                                hidden_sizes=(8,)), spec, (3,))
+    state = residual.init(jax.random.PRNGKey(0), 10)
+    keys = jax.random.split(jax.random.PRNGKey(1), 4)
+    n = 8
+    obs, next_obs = jax.random.normal(keys[0], (n, 3)), jax.random.normal(keys[1], (n, 3))
+    outputs, values = residual.policy_outputs(state.params, obs)
+    rewards = jax.random.normal(keys[2], (n,))
+    discounts = 0.99 * (jax.random.uniform(keys[3], (n,)) > 0.3)  # some terminal steps
+    actions = jnp.arange(n) % 2
+    minibatch = Minibatch(obs, actions, jnp.full(n, -0.7), values, jnp.ones(n), jnp.zeros(n),
+                          jnp.ones(n), outputs, rewards=rewards, next_observations=next_obs,
+                          discounts=discounts)
+    grad_residual = jax.grad(lambda p: residual.loss(p, state, minibatch)[0])(state.params)
+    fixed = residual.residual_targets(state.params, minibatch).targets  # G at the current w
+    grad_semi = jax.grad(lambda p: semi.loss(p, state, minibatch._replace(targets=fixed))[0])(
+        state.params)
+
+    def through_next(p):
+        g = rewards + discounts * residual.policy_outputs(p, next_obs)[1]
+        v = jax.lax.stop_gradient(residual.policy_outputs(p, obs)[1])
+        return 0.5 * jnp.mean((g - v) ** 2)
+
+    want = jax.tree.map(lambda a, b: a + residual.config.value_coef * b, grad_semi,
+                        jax.grad(through_next)(state.params))
+    for got, expected in zip(jax.tree.leaves(grad_residual), jax.tree.leaves(want),
+                             strict=True):
+        np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-6)
+    extra = jax.tree.leaves(jax.grad(through_next)(state.params))
+    assert sum(float(jnp.abs(leaf).sum()) for leaf in extra) > 1e-3  # the term is not empty
+
+
+def test_the_residual_critic_is_refused_where_it_cannot_apply():
+    with pytest.raises(pgax.ConfigError, match="critic_loss is 'residual', which needs v"):
+        agents.make_config("a2c", critic_loss="residual", core="gru")
+    with pytest.raises(pgax.ConfigError, match="has no clipped form"):
+        agents.make_config("ppo", critic_loss="residual", value_clip_eps=0.2)
+    run = pgax.train("a2c", "CartPole-v1", 4096, critic_loss="residual", progress=False,
+                     evals=1, eval_episodes=1)
+    assert np.isfinite(run.metrics["value_loss"]).all()

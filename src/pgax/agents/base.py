@@ -84,6 +84,9 @@ class AgentConfig:
     """scale rewards by the running standard deviation of the discounted return"""
     auxiliary_coef: float = 1.0
     """weight of the auxiliary heads' losses (network.auxiliary)"""
+    critic_loss: Literal["semi_gradient", "residual"] = "semi_gradient"
+    """the critic's loss: semi-gradient on the algorithm's return targets, or the residual
+    gradient (Baird 1995) of ½(R + γ v(S') − v(S))², through v(S') too (feed-forward only)"""
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "value_coef")
     RECURRENT: ClassVar[bool] = False  # whether the algorithm accepts a recurrent core
@@ -112,6 +115,14 @@ class AgentConfig:
         check_step_size("max_grad_norm", self.max_grad_norm, allow_none=True)
         check_non_negative("value_coef", self.value_coef)
         check_non_negative("auxiliary_coef", self.auxiliary_coef)
+        check_choice("critic_loss", self.critic_loss, ("semi_gradient", "residual"))
+        if self.critic_loss == "residual" and self.network.recurrent:
+            raise ConfigError(
+                "critic_loss is 'residual', which needs v(S') of each sample on its own; with "
+                f"core={self.network.core!r} use critic_loss='semi_gradient', or core='none'.")
+        if self.critic_loss == "residual" and getattr(self, "value_clip_eps", None) is not None:
+            raise ConfigError(
+                "critic_loss is 'residual', which has no clipped form; set value_clip_eps=None.")
         if self.network.recurrent and not self.RECURRENT:
             raise ConfigError(
                 f"core is {self.network.core!r}, but {self.name} takes no recurrent core; use "
@@ -201,8 +212,9 @@ class Minibatch(NamedTuple):
     policy_outputs: jax.Array  # π_old's head output
     starts: jax.Array | None = None
     initial_carry: object = ()
-    rewards: jax.Array | None = None  # targets of the auxiliary heads
+    rewards: jax.Array | None = None  # targets of the auxiliary heads, and the residual's
     next_observations: jax.Array | None = None
+    discounts: jax.Array | None = None  # γ_t = γ(1 − terminated_t), for critic_loss='residual'
 
 
 class Batch(NamedTuple):
@@ -346,6 +358,8 @@ class ActorCriticAgent(abc.ABC):
 
     def loss(self, params, state: AgentState, minibatch: Minibatch):
         """The algorithm's loss on one minibatch; returns (L, metrics)."""
+        if self.config.critic_loss == "residual":
+            minibatch = self.residual_targets(params, minibatch)
         if not self.config.network.auxiliary:
             outputs, values = self.minibatch_outputs(params, minibatch)
             return self.loss_terms(outputs, values, state, minibatch, params)
@@ -354,6 +368,13 @@ class ActorCriticAgent(abc.ABC):
         auxiliary = auxiliary_losses(predictions, minibatch)
         total = total + self.config.auxiliary_coef * sum(auxiliary.values())
         return total, dict(metrics, **{f"auxiliary_{k}_loss": v for k, v in auxiliary.items()})
+
+    def residual_targets(self, params, minibatch: Minibatch) -> Minibatch:
+        """`minibatch` with the one-step targets R_{t+1} + γ_t v_w(S_{t+1}) under the current
+        parameters, left differentiable: the residual gradient of ½δ² then flows through
+        v_w(S_{t+1}) as well as v_w(S_t) (Baird 1995; S&B §11.5)."""
+        _, next_values = self.policy_outputs(params, minibatch.next_observations)
+        return minibatch._replace(targets=minibatch.rewards + minibatch.discounts * next_values)
 
     @abc.abstractmethod
     def loss_terms(self, outputs, values, state: AgentState, minibatch: Minibatch, params):
@@ -373,9 +394,12 @@ class ActorCriticAgent(abc.ABC):
         advantages, state = self.shape_advantages(state, advantages)
         whole = Minibatch(batch.observations, batch.actions, batch.log_probs, batch.values,
                           advantages, targets, weights, batch.policy_outputs)
-        if self.config.network.auxiliary:
+        if self.config.network.auxiliary or self.config.critic_loss == "residual":
             whole = whole._replace(rewards=batch.rewards,
                                    next_observations=batch.next_observations)
+        if self.config.critic_loss == "residual":
+            whole = whole._replace(discounts=state.hyper["gamma"] * (
+                1.0 - batch.terminated.astype(jnp.float32)))
         if self.recurrent:
             return state, whole._replace(starts=batch.starts,
                                          initial_carry=batch.initial_carry), targets

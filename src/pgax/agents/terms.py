@@ -35,6 +35,7 @@ class Samples(NamedTuple):
     log_probs: jax.Array  # ln π(A|S)
     log_ratio: jax.Array
     ratio: jax.Array  # π(A|S)/π_old(A|S)
+    residual: bool = False  # the targets depend on the parameters (critic_loss='residual')
 
 
 def samples(agent, outputs, values, minibatch, normalize_advantages: bool,
@@ -53,14 +54,16 @@ def samples(agent, outputs, values, minibatch, normalize_advantages: bool,
         advantages = (advantages - mean) / (std + 1e-8)
     log_ratio = log_probs - old_log_probs
     return Samples(outputs, values, actions, old_log_probs, old_values, old_outputs, advantages,
-                   targets, weights, log_probs, log_ratio, jnp.exp(log_ratio))
+                   targets, weights, log_probs, log_ratio, jnp.exp(log_ratio),
+                   agent.config.critic_loss == "residual")
 
 
 def value_loss(s: Samples, clip_eps: float | None = None):
     """½ mean((G − v)²), or PPO's clipped form ½ mean(max((v − G)², (v_clip − G)²)) with
-    v_clip = v_old + clip(v − v_old, ±ε) (Huang et al. 2022, detail 9)."""
+    v_clip = v_old + clip(v − v_old, ±ε) (Huang et al. 2022, detail 9). With residual
+    targets (ActorCriticAgent.residual_targets) the gradient flows through G too."""
     if clip_eps is None:
-        return td_value_loss(s.values, s.targets, s.weights)
+        return td_value_loss(s.values, s.targets, s.weights, residual_gradient=s.residual)
     clipped = s.old_values + jnp.clip(s.values - s.old_values, -clip_eps, clip_eps)
     return 0.5 * jnp.mean(s.weights * jnp.maximum(
         (s.values - s.targets) ** 2, (clipped - jax.lax.stop_gradient(s.targets)) ** 2))
