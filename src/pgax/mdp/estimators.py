@@ -26,8 +26,9 @@ use, built from `pgax.core`:
   ∇ln π_t (`core.vtrace`, Espeholt et al. 2018), which leaves the states as μ visits them.
 
 `value_targets` measures the off-policy value targets themselves: E[v_s | S_s = s] of V-trace
-and of per-decision IS against v_π and v_μ (V-trace's fixed point with ρ̄ < ∞ is the value of a
-policy between μ and π, Espeholt et al. 2018, Theorem 1).
+and of per-decision IS against v_π and v_μ (V-trace's fixed point with ρ̄ < ∞ is the value of
+π_ρ̄ ∝ min(ρ̄ μ, π), Espeholt et al. 2018, Theorem 1 — a policy that mixes μ and π, whose value
+need not lie between v_μ and v_π).
 """
 
 from __future__ import annotations
@@ -338,7 +339,8 @@ def value_targets(mdp: TabularMDP, target, behaviour, critic, key, clip: float,
     """The off-policy value targets at the start of `behaviour`'s episodes, against v_π and
     v_μ: V-trace's v_0 with ρ̄ = c̄ = `clip` (λ = 1) and the per-decision IS return G^ρ_0, each
     as (mean, standard error). With clip = ∞ both are unbiased for v_π(S_0); with ρ̄ = c̄ = 1
-    V-trace's target lies between v_μ and v_π."""
+    and the critic at V-trace's fixed point, V-trace's target is the value of π_ρ̄ ∝ min(μ, π),
+    not v_π."""
     critic = _critic(mdp, critic)
     batch = sample_episodes(mdp, behaviour, key, episodes, max_steps)
     if not bool(batch.ended.all()):
