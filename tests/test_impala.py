@@ -33,18 +33,22 @@ def _batch(agent, state, key, behaviour_shift=0.0):
                         behaviour)
 
 
+def _ratios_and_values(agent, state, batch):
+    """π(A|S)/μ(A|S) under the learner's parameters, and its v(S), [5, 2] each."""
+    outputs, values = agent.policy_outputs(state.params, batch.observations.reshape(-1, 4))
+    log_pi = jax.nn.log_softmax(outputs.reshape(5, 2, 3))
+    log_pi = log_pi[jnp.arange(5)[:, None], jnp.arange(2)[None], batch.actions]
+    return jnp.exp(log_pi - batch.log_probs), values.reshape(5, 2)
+
+
 @pytest.mark.parametrize("correction", ["vtrace", "is", "none"])
 def test_the_learners_returns_are_the_formulas_of_its_correction(correction):
     agent = _agent(correction=correction, clip_rho=1.5, clip_c=0.9, vtrace_lambda=0.8)
     state = agent.init(jax.random.PRNGKey(0), 10)
     batch = _batch(agent, state, jax.random.PRNGKey(1), behaviour_shift=0.7)
     advantages, targets, weights = agent.advantages(state, batch)
-    outputs, values = agent.policy_outputs(state.params, batch.observations.reshape(-1, 4))
-    log_pi = jax.nn.log_softmax(outputs.reshape(5, 2, 3))
-    log_pi = log_pi[jnp.arange(5)[:, None], jnp.arange(2)[None], batch.actions]
-    ratios = jnp.exp(log_pi - batch.log_probs)
+    ratios, values = _ratios_and_values(agent, state, batch)
     assert float(jnp.max(jnp.abs(ratios - 1))) > 0.05  # the data are off-policy
-    values = values.reshape(5, 2)
     next_values = agent.next_values(state, batch)
     discounts = 0.99 * jnp.ones((5, 2))
     if correction == "is":
@@ -132,13 +136,10 @@ def test_a_likelihood_ratio_lambda_cuts_the_trace_where_the_action_is_unlikely()
     state = agent.init(jax.random.PRNGKey(0), 10)
     batch = _batch(agent, state, jax.random.PRNGKey(1), behaviour_shift=0.7)
     advantages, targets, _ = agent.advantages(state, batch)
-    outputs, values = agent.policy_outputs(state.params, batch.observations.reshape(-1, 4))
-    log_pi = jax.nn.log_softmax(outputs.reshape(5, 2, 3))
-    log_pi = log_pi[jnp.arange(5)[:, None], jnp.arange(2)[None], batch.actions]
-    ratios = jnp.exp(log_pi - batch.log_probs)
+    ratios, values = _ratios_and_values(agent, state, batch)
     step_lambdas = 0.8 * jnp.minimum(1.0, ratios)
     assert float(step_lambdas.min()) < 0.7 and float(step_lambdas.max()) == pytest.approx(0.8)
-    out = vtrace(batch.rewards, 0.99 * jnp.ones((5, 2)), values.reshape(5, 2),
+    out = vtrace(batch.rewards, 0.99 * jnp.ones((5, 2)), values,
                  agent.next_values(state, batch), ratios, step_lambdas, 1.5, 0.9)
     np.testing.assert_allclose(advantages, out.pg_advantages, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(targets, out.targets, rtol=1e-5, atol=1e-5)

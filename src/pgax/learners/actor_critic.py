@@ -36,6 +36,7 @@ from pgax.learners._common import (
     check_step_size,
     sample_action,
 )
+from pgax.mdp import expected_rewards, state_transition_matrix
 from pgax.nets.policies import score
 
 
@@ -120,10 +121,6 @@ def td_fixed_point(mdp, policy, features, visits=None):
     """Linear semi-gradient TD(0)'s fixed point under π: Φᵀ D (Φ − γ P_π Φ) w = Φᵀ D r_π, with
     D the on-policy state weighting (expected visits per episode by default) and φ(terminal)
     = 0. Source: Tsitsiklis & Van Roy (1997); S&B eq. 9.12."""
-    import jax.numpy as jnp
-
-    from pgax.mdp import expected_rewards
-
     phi, d, p_pi = _fixed_point_parts(mdp, policy, features, visits)
     a = phi.T @ (d[:, None] * (phi - mdp.discount * p_pi @ phi))
     return jnp.linalg.solve(a, phi.T @ (d * expected_rewards(mdp, policy)))
@@ -134,8 +131,6 @@ def residual_fixed_point(mdp, policy, features, visits=None):
     w = E[(φ − γφ')(φ − γφ')ᵀ]⁻¹ E[(φ − γφ') R], the expectation over S ~ D, A ~ π, S' ~ P —
     the minimiser of E[δ²], which differs from TD's and, where S' is random, from the
     Bellman-error minimiser (Baird 1995; S&B §11.5, "double sampling")."""
-    import jax.numpy as jnp
-
     phi, d, _ = _fixed_point_parts(mdp, policy, features, visits)
     transitions = jnp.asarray(mdp.transitions)  # [S, A, S']
     weight = d[:, None, None] * jnp.asarray(policy)[:, :, None] * transitions  # P(s, a, s')
@@ -151,10 +146,6 @@ def residual_fixed_point(mdp, policy, features, visits=None):
 
 def _fixed_point_parts(mdp, policy, features, visits):
     """Φ with zero rows at terminal states, the state weighting d, and P_π."""
-    import jax.numpy as jnp
-
-    from pgax.mdp import state_transition_matrix
-
     terminal = jnp.asarray(mdp.terminal_states)[:, None]
     phi = jnp.where(terminal, 0.0, jnp.asarray(features, jnp.result_type(float)))
     p_pi = state_transition_matrix(mdp, policy)
