@@ -48,6 +48,9 @@ def values_of(name: str, annotation) -> st.SearchStrategy:
     elif annotation is int:
         low, high = SMALL_INTS.get(name, (-2, 8))
         right = st.one_of(st.integers(low, high), st.sampled_from([0, -1]))
+    elif annotation is str:  # state_lambda's 'module:function'
+        right = st.sampled_from(["pgax.envs.gridworld:follow_aliased_cells",
+                                 "pgax.envs.gridworld:no_such", "no_such_module:f", "a:b:c"])
     elif annotation is float:
         right = st.one_of(st.floats(0.0, 1.0), BOUNDARY_FLOATS)
     else:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import importlib
 from typing import ClassVar, Literal, NamedTuple
 
 import jax
@@ -87,6 +88,10 @@ class AgentConfig:
     critic_loss: Literal["semi_gradient", "residual"] = "semi_gradient"
     """the critic's loss: semi-gradient on the algorithm's return targets, or the residual
     gradient (Baird 1995) of ½(R + γ v(S') − v(S))², through v(S') too (feed-forward only)"""
+    state_lambda: str | None = None
+    """'module:function' of a jittable λ(S) ∈ [0, 1] on a batch of observations [N, ...] → [N]
+    (as the agent sees them, normalised or not): each step's λ is the run's λ times λ(S_{t+1}),
+    so the return bootstraps fully where λ(S) = 0 and follows the sample where it is 1"""
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "value_coef")
     RECURRENT: ClassVar[bool] = False  # whether the algorithm accepts a recurrent core
@@ -123,6 +128,13 @@ class AgentConfig:
         if self.critic_loss == "residual" and getattr(self, "value_clip_eps", None) is not None:
             raise ConfigError(
                 "critic_loss is 'residual', which has no clipped form; set value_clip_eps=None.")
+        if self.state_lambda is not None:
+            if self.EPISODIC:
+                raise ConfigError(
+                    f"state_lambda is {self.state_lambda!r}, but {self.name} learns from whole "
+                    "Monte-Carlo returns, which never bootstrap; use an actor-critic such as "
+                    "a2c or ppo, or state_lambda=None.")
+            load_state_lambda(self.state_lambda)
         if self.network.recurrent and not self.RECURRENT:
             raise ConfigError(
                 f"core is {self.network.core!r}, but {self.name} takes no recurrent core; use "
@@ -442,12 +454,49 @@ def complete_episode_mask(terminated, truncated):
     return jax.lax.cummax(ends, axis=0, reverse=True)
 
 
+def load_state_lambda(spec):
+    """The function that a `state_lambda` field names as 'module:function', or a ConfigError
+    saying what is wrong with the name."""
+    if not isinstance(spec, str) or spec.count(":") != 1 or not all(spec.split(":")):
+        raise ConfigError(f"state_lambda is {spec!r}; it must name a function as "
+                          "'module:function', e.g. 'pgax.envs.gridworld:follow_aliased_cells'.")
+    module_name, attribute = spec.split(":")
+    try:
+        function = getattr(importlib.import_module(module_name), attribute)
+    except (ImportError, AttributeError) as error:
+        raise ConfigError(f"state_lambda is {spec!r}, which cannot be loaded ({error}); it "
+                          "must name an importable function as 'module:function'.") from None
+    if not callable(function):
+        raise ConfigError(f"state_lambda is {spec!r}, which is a {type(function).__name__}, "
+                          "not a function of the observations.")
+    return function
+
+
+def step_lambdas(config: AgentConfig, lam, next_observations, observation_shape):
+    """λ_t of each step [T, B]: the run's λ times λ(S_{t+1}) where `config.state_lambda`
+    names a function, else λ. The λ-return G_t = R_{t+1} + γ((1 − λ_{t+1}) v(S_{t+1}) +
+    λ_{t+1} G_{t+1}) then bootstraps fully at a state with λ(S) = 0 (Sutton & Barto 2018,
+    §12.8, state-dependent λ; Lecture 6, "λ as a bootstrap switch")."""
+    if config.state_lambda is None:
+        return lam
+    leading = next_observations.shape[:next_observations.ndim - len(observation_shape)]
+    flat = next_observations.reshape((-1, *observation_shape))
+    per_state = jnp.asarray(load_state_lambda(config.state_lambda)(flat), jnp.float32)
+    if per_state.shape != flat.shape[:1]:
+        raise ConfigError(f"state_lambda {config.state_lambda!r} returned shape "
+                          f"{per_state.shape} for {flat.shape[0]} observations; it must return "
+                          "one λ per observation.")
+    return lam * jnp.clip(jax.lax.stop_gradient(per_state), 0.0, 1.0).reshape(leading)
+
+
 def gae_advantages(agent: ActorCriticAgent, state: AgentState, batch: Batch, lam,
                    complete_episodes: bool = False):
     """(A_t, G_t, weights): GAE(λ) advantages (Schulman et al. 2016, eq. 16) with time-limit
     cuts bootstrapped from v of the true final observation, targets G_t = A_t + v(S_t), and
     per-step weights (0 for invalid slots; with `complete_episodes`, 0 where the episode does
-    not end inside the rollout, so that a λ = 1 return is a whole Monte-Carlo return)."""
+    not end inside the rollout, so that a λ = 1 return is a whole Monte-Carlo return). With
+    `state_lambda`, λ_t = λ · λ(S_{t+1}) (`step_lambdas`)."""
+    lam = step_lambdas(agent.config, lam, batch.next_observations, agent.observation_shape)
     next_values = agent.next_values(state, batch)
     discounts = state.hyper["gamma"] * (1.0 - batch.terminated.astype(jnp.float32))
     advantages = gae(batch.rewards, discounts, batch.values, next_values, lam,

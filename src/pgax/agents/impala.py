@@ -38,6 +38,7 @@ from pgax.agents.base import (
     AgentConfig,
     check_entropy,
     check_one_step_per_batch,
+    step_lambdas,
 )
 from pgax.agents.lag import LaggedActing
 from pgax.agents.registry import register
@@ -94,19 +95,23 @@ class IMPALAConfig(AgentConfig):
         check_step_size("clip_c", self.clip_c)
         if not 0.0 <= self.vtrace_lambda <= 1.0:
             raise ConfigError(f"vtrace_lambda is {self.vtrace_lambda!r}; it must be in [0, 1].")
+        if self.correction == "is" and self.state_lambda is not None:
+            raise ConfigError("state_lambda is set, but correction='is' has no λ (its n-step "
+                              "returns run to the rollout's end); use correction='vtrace'.")
         check_count_or_zero("policy_lag", self.policy_lag)
         check_one_step_per_batch(self, "IMPALA's learner takes one step per batch (its "
                                  "returns use the parameters of that step)")
 
 
-def step_lambdas(config: IMPALAConfig, ratios):
-    """λ_t for V-trace: the constant `vtrace_lambda`, or `vtrace_lambda` · min(1, ρ_t) with
+def vtrace_lambdas(config: IMPALAConfig, ratios, state_lambdas):
+    """λ_t for V-trace: `state_lambdas` (`vtrace_lambda`, times λ(S_{t+1}) with
+    `state_lambda`), and with trace_lambda='likelihood_ratio' times min(1, ρ_t) with
     ρ_t = π(A_t|S_t)/μ(A_t|S_t) — the trace is cut where the target policy finds the
     behaviour's action unlikely (Lecture 6, λ as a bootstrap switch; the same cut as
     Retrace's c_t = λ min(1, ρ_t), Munos et al. 2016)."""
     if config.trace_lambda == "likelihood_ratio":
-        return config.vtrace_lambda * jnp.minimum(1.0, ratios)
-    return config.vtrace_lambda
+        return state_lambdas * jnp.minimum(1.0, ratios)
+    return state_lambdas
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,7 +140,10 @@ class IMPALAAgent(LaggedActing, ActorCriticAgent):
         else:
             used = ratios if config.correction == "vtrace" else jnp.ones_like(ratios)
             traced = vtrace(batch.rewards, discounts, values, next_values, used,
-                            step_lambdas(config, ratios), config.clip_rho, config.clip_c,
+                            vtrace_lambdas(config, ratios, step_lambdas(
+                                config, config.vtrace_lambda, batch.next_observations,
+                                self.observation_shape)),
+                            config.clip_rho, config.clip_c,
                             truncated=truncated)
             advantages, targets = traced.pg_advantages, traced.targets
         weights = (jnp.ones_like(advantages) if batch.valid is None

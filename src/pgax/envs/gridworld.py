@@ -103,3 +103,16 @@ class AliasedGridworld(TabularEnvironment):
     def observations(self, params=None):
         rows = [self._observe(jnp.int32(cell)) for cell in range(5)]
         return jnp.stack([*rows, jnp.zeros_like(rows[0])])
+
+
+def follow_aliased_cells(observations):
+    """λ(S) for `state_lambda` on the wall-bit AliasedGridworld: 1 in the two aliased cells,
+    whose shared value estimate is the mean of two different values, and 0 elsewhere, so a
+    λ-return bootstraps only from the cells the observation tells apart and follows the
+    sampled return through the aliased ones (Sutton & Barto 2018, §12.8).
+
+        pgax train a2c --env AliasedGridworld --gae-lambda 0 \\
+            --state-lambda pgax.envs.gridworld:follow_aliased_cells
+    """
+    aliased = jnp.asarray(WALLS[1])
+    return jnp.all(observations == aliased, axis=-1).astype(jnp.float32)
