@@ -160,3 +160,20 @@ def test_estimator_bias_variance_shows_the_trade_off_and_a_downhill_critic(tmp_p
     corridor = summary["problems"]["short corridor"]["downhill_case"]
     assert corridor["cosine"] < -0.99 and corridor["sampled_mean_dot_true_gradient"] < 0
     assert summary["problems"]["random MDP (γ = 0.9)"]["downhill_case"]["cosine"] < 0
+
+
+@pytest.mark.learning
+def test_td_fixed_points_each_critic_reaches_its_own_closed_form(tmp_path):
+    summary = _run("td-fixed-points", tmp_path, runs=16)
+    fixed = summary["fixed_points"]
+    assert fixed["aliased x(s) = [1]"]["semi_gradient"] == pytest.approx(-35 / 3)
+    assert fixed["aliased x(s) = [1]"]["residual"] == pytest.approx(-1.0)
+    # With one-hot features TD's fixed point is v_π; the residual gradient's is not.
+    onehot = fixed["one-hot x(s) = e_s"]
+    assert onehot["semi_gradient"] == pytest.approx(onehot["true"], abs=1e-6)
+    assert abs(onehot["residual"] - onehot["true"]) > 5
+    for label, learned in summary["learned"].items():
+        other = "residual" if "semi-gradient" in label else "semi_gradient"
+        features = label.split(": ")[0]
+        assert learned["mean"] == pytest.approx(learned["fixed_point"], abs=0.5), label
+        assert abs(learned["mean"] - fixed[features][other]) > 5, label

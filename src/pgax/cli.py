@@ -323,7 +323,7 @@ class Solve:
 EXPERIMENT_NAMES = Literal[
     "gradient-bandit", "short-corridor-reinforce", "short-corridor-baseline",
     "aliased-gridworld", "rock-paper-scissors", "gradient-free", "off-policy-lag",
-    "estimator-bias-variance",
+    "estimator-bias-variance", "td-fixed-points",
 ]
 
 
@@ -334,8 +334,9 @@ class Experiment:
     rock-paper-scissors, gradient-free (hill climbing, ES and a GA vs REINFORCE), off-policy-lag
     (IMPALA with lagging actors: V-trace, importance sampling, no correction),
     estimator-bias-variance (bias² and variance of n-step and GAE advantages against the exact
-    gradient, with the exact and a wrong critic). Writes NAME.png, curves.csv and summary.json
-    to --out and prints a table."""
+    gradient, with the exact and a wrong critic), td-fixed-points (semi-gradient TD against the
+    residual gradient: each critic's closed-form fixed point). Writes NAME.png, curves.csv and
+    summary.json to --out and prints a table."""
 
     name: tyro.conf.Positional[EXPERIMENT_NAMES]
     """which experiment to run"""

@@ -17,6 +17,7 @@ from pgax.experiments import (
     off_policy_lag,
     rock_paper_scissors,
     short_corridor,
+    td_fixed_points,
 )
 
 EXPERIMENTS: dict[str, tuple[Callable, int, str]] = {
@@ -37,6 +38,9 @@ EXPERIMENTS: dict[str, tuple[Callable, int, str]] = {
     "estimator-bias-variance": (estimator_bias_variance.run, 20_000,
                                 "bias² and variance of n-step and GAE advantages against the "
                                 "exact gradient; --runs is episodes per estimator"),
+    "td-fixed-points": (td_fixed_points.run, 100,
+                        "semi-gradient TD against the residual gradient on the corridor: "
+                        "each reaches its closed-form fixed point"),
     "off-policy-lag": (off_policy_lag.run, 4,
                        "IMPALA with the behaviour policy k updates behind: V-trace, "
                        "importance sampling, no correction"),
@@ -44,10 +48,10 @@ EXPERIMENTS: dict[str, tuple[Callable, int, str]] = {
 
 
 # Peak memory per run, the slope of the peak resident size between 64 and 512 runs (2 and 6
-# for off-policy-lag; 4000 and 20000 episodes for estimator-bias-variance, whose runs are
-# episodes) measured on Linux with jaxlib 0.10: what `runs` is checked against before
-# anything is computed (--runs 100000000 of gradient-bandit used to compute for 89 s and die
-# out of memory).
+# for off-policy-lag, 64 and 1024 for td-fixed-points; 4000 and 20000 episodes for
+# estimator-bias-variance, whose runs are episodes) measured on Linux with jaxlib 0.10: what
+# `runs` is checked against before anything is computed (--runs 100000000 of gradient-bandit
+# used to compute for 89 s and die out of memory).
 BYTES_PER_RUN = {
     "gradient-bandit": 55e3,
     "short-corridor-reinforce": 146e3,
@@ -57,6 +61,7 @@ BYTES_PER_RUN = {
     "gradient-free": 279e3,
     "off-policy-lag": 5.6e6,
     "estimator-bias-variance": 86e3,
+    "td-fixed-points": 6e3,
 }
 
 
