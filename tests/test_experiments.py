@@ -127,7 +127,7 @@ def test_off_policy_lag_shows_importance_sampling_variance_growing_with_the_lag(
                                  lags=(0, 64))
     by = summary["by_setting"]
     # Full per-decision IS multiplies ratios along the rollout: its weights' variance grows
-    # with the lag (measured at the default size: 68 → 299 at k = 64), V-trace's does not.
+    # with the lag (measured at the default size: 154 → 575 at k = 64), V-trace's does not.
     assert by["is k=64"]["advantage_variance"] > 2 * by["is k=0"]["advantage_variance"]
     assert by["vtrace k=64"]["advantage_variance"] < by["is k=64"]["advantage_variance"]
     # ... and so does the gradient estimate's (measured at the default size, tr Cov[ĝ] at
