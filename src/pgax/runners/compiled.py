@@ -33,7 +33,7 @@ import numpy as np
 from pgax.agents.base import ActorCriticAgent, AgentState, Batch
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
 from pgax.nets.action_distributions import distribution_for
-from pgax.runners import devices
+from pgax.runners import devices, programs
 from pgax.runners.protocol import check_rollouts_fit, episode_metrics
 
 
@@ -264,6 +264,19 @@ def check_fits(params, template, name: str) -> None:
             "environment.")
 
 
+def _compiled_or_none(build):
+    """build(), or None where jax.export cannot serialise the program or the saved one does
+    not compile here; pgax's own errors (a config refused while tracing) propagate."""
+    from pgax.errors import PgaxError
+
+    try:
+        return build()
+    except PgaxError:
+        raise
+    except Exception:  # the caller compiles the program as it is, which reports real faults
+        return None
+
+
 class IteratedChunk:
     """`chunk` calls of a compiled iteration and then a compiled evaluation, with the
     interface of the one-program chunk (`lower(...).compile()`, then call)."""
@@ -348,21 +361,34 @@ class CompiledTraining:
         def over_runs(fn, inputs: int):
             return devices.over_device_runs(fn, lanes, sharding, inputs)
 
-        if sharding is None:
-            state = jax.jit(init)(keys, hyper)
-        else:
+        # Everything the compiled programs depend on; inputs (keys, swept values, the
+        # parameters given) are arguments, so they may differ between runs that share them.
+        self.program_key = programs.program_key(
+            "compiled", runner.agent, runner.env, runner.env_params, env_name,
+            schedule.chunk, iterations, eval_episodes, greedy_eval, lanes,
+            None if sharding is None else [d.id for d in sharding.mesh.devices.flat],
+            sorted(hyper), reference_params is not None)
+        known = programs.lookup(self.program_key)
+        if sharding is not None:
             keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
-            state = jax.jit(init, out_shardings=sharding)(keys, hyper)
-        self.eval_keys = eval_keys
-        if runner.config.network.torso == "mlp":
-            self.step_chunk = jax.jit(over_runs(train_chunk, 2), donate_argnums=0,
-                                      **devices.jit_kwargs(sharding, 2))
+        self._exportable = runner.config.network.torso == "mlp" and self.program_key is not None
+        if known is not None:
+            compiled_init, self.step_chunk = known
         else:
-            self.step_chunk = IteratedChunk(
-                jax.jit(over_runs(train_iteration, 1), donate_argnums=0,
-                        **devices.jit_kwargs(sharding, 1)),
-                jax.jit(over_runs(evaluate, 2), **devices.jit_kwargs(sharding, 2)),
-                schedule.chunk)
+            compiled_init = self._init_program(init, keys, hyper)
+            if runner.config.network.torso == "mlp":
+                self._chunk_function = over_runs(train_chunk, 2)
+                self.step_chunk = jax.jit(self._chunk_function, donate_argnums=0,
+                                          **devices.jit_kwargs(sharding, 2))
+            else:
+                self.step_chunk = IteratedChunk(
+                    jax.jit(over_runs(train_iteration, 1), donate_argnums=0,
+                            **devices.jit_kwargs(sharding, 1)),
+                    jax.jit(over_runs(evaluate, 2), **devices.jit_kwargs(sharding, 2)),
+                    schedule.chunk)
+        self._compiled_init = compiled_init
+        state = compiled_init(keys, hyper)
+        self.eval_keys = eval_keys
         start = initial_params if initial_params is not None else reference_params
         if start is not None or reference_params is not None:
             agent_state = state.agent
@@ -378,7 +404,56 @@ class CompiledTraining:
         self.state = state
         self.compile_seconds = time.perf_counter() - started
         self.untimed_seconds = 0.0  # evaluation runs inside the chunk program, so it is timed
-        self._compiled = False
+        self._compiled = known is not None
+
+    def _init_program(self, init, keys, hyper):
+        """The compiled initialisation: from the disk cache, else exported and saved there,
+        else (a program jax.export cannot serialise) compiled as it is."""
+        sharding = self.sharding
+        init_jit = jax.jit(init) if sharding is None else jax.jit(init, out_shardings=sharding)
+        if self._exportable:
+            saved = programs.load(self.program_key, "init")
+            if saved is not None:
+                out_tree = jax.tree.structure(jax.eval_shape(init_jit, keys, hyper))
+                program = _compiled_or_none(lambda: programs.compile_exported(
+                    saved[0], (keys, hyper), out_tree))
+                if program is not None:
+                    return program
+
+            def export():
+                exported, out_tree = programs.export_flat(init, (keys, hyper), sharding)
+                program = programs.compile_exported(exported, (keys, hyper), out_tree)
+                programs.save(self.program_key, "init", exported, {})
+                return program
+
+            program = _compiled_or_none(export)
+            if program is not None:
+                return program
+        return init_jit.lower(keys, hyper).compile()
+
+    def _chunk_program(self):
+        """The compiled chunk from the disk cache, or exported and saved there; None where
+        jax.export cannot serialise it."""
+        args = (self.state, self.eval_keys)
+        saved = programs.load(self.program_key, "chunk")
+        if saved is not None:
+            exported, header = saved
+            out_tree = jax.tree.structure((self.state, dict.fromkeys(header["metrics"], 0), 0))
+            program = _compiled_or_none(lambda: programs.compile_exported(
+                exported, args, out_tree, donate_first=True))
+            if program is not None:
+                return program
+
+        def export():
+            exported, out_tree = programs.export_flat(self._chunk_function, args,
+                                                      self.sharding, donate_first=True)
+            program = programs.compile_exported(exported, args, out_tree, donate_first=True)
+            _, metrics, _ = jax.tree.unflatten(out_tree, range(out_tree.num_leaves))
+            if all(isinstance(v, int) for v in metrics.values()):  # a flat dict of arrays
+                programs.save(self.program_key, "chunk", exported, {"metrics": sorted(metrics)})
+            return program
+
+        return _compiled_or_none(export)
 
     def _every_run(self, params):
         stacked = jax.tree.map(lambda x: jnp.broadcast_to(x, (self.lanes, *jnp.shape(x))),
@@ -390,9 +465,11 @@ class CompiledTraining:
 
         if not self._compiled:
             began = time.perf_counter()
-            self.step_chunk = self.step_chunk.lower(self.state, self.eval_keys).compile()
+            program = self._chunk_program() if self._exportable else None
+            self.step_chunk = program or self.step_chunk.lower(self.state, self.eval_keys).compile()
             self.compile_seconds += time.perf_counter() - began
             self._compiled = True
+            programs.store(self.program_key, (self._compiled_init, self.step_chunk))
 
     def train_and_evaluate(self, index: int, report=None):
         keys_now = jax.vmap(jax.random.fold_in, in_axes=(0, None))(self.eval_keys, index)
@@ -436,8 +513,8 @@ class CompiledTraining:
         return jax.tree.map(lambda x: np.asarray(x)[:self.runs], self.state.agent)
 
     def final_state(self):
-        if self.lanes > self.runs:
-            return jax.tree.map(lambda x: x[:self.runs], self.state)
+        if self.lanes > self.runs:  # on the host: slicing sharded arrays compiles a gather each
+            return self._real_runs()
         return self.state
 
     def close(self) -> None:

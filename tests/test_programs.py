@@ -1,0 +1,95 @@
+"""Compiled programs reused: in the process (no re-tracing) and across processes (on disk)."""
+
+import functools
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import pgax
+from pgax.runners import programs
+
+TINY = dict(steps=2048, seeds=2, evals=2, progress=False, num_envs=4, rollout_length=32,
+            minibatches=2, epochs=1)
+
+
+@pytest.fixture
+def fresh_programs(tmp_path, monkeypatch):
+    """An empty in-memory cache and an empty on-disk one (as a fresh process would have)."""
+    monkeypatch.setattr(programs, "directory", lambda: tmp_path / "pgax-programs")
+    programs.clear()
+    yield tmp_path
+    programs.clear()
+
+
+def _same_run(a, b):
+    np.testing.assert_array_equal(a.eval_returns, b.eval_returns)
+    for name in a.metrics:
+        np.testing.assert_array_equal(a.metrics[name], b.metrics[name])
+
+
+def test_equal_configurations_have_equal_keys_and_others_do_not():
+    from gymnax.environments.classic_control.cartpole import CartPole, EnvParams
+
+    def key(env=None, params=None, **config):
+        return programs.program_key(pgax.agents.make_config("ppo", **config),
+                                    env or CartPole(), params or EnvParams())
+
+    assert key() == key() and key() is not None
+    assert key(learning_rate=3e-3) != key()
+    assert key(params=EnvParams(max_steps_in_episode=200)) != key()
+    assert key(params=EnvParams(gravity=jnp.asarray(9.0))) != key(
+        params=EnvParams(gravity=jnp.asarray(9.5)))
+
+    class Wrapped(CartPole):
+        def __init__(self, transform):
+            super().__init__()
+            self.transform = transform
+
+    assert key(env=Wrapped(lambda x: x)) is None  # behaviour in a closure: never reused
+    assert key(env=Wrapped(functools.partial(abs))) is None
+    assert key(env=Wrapped(3)) == key(env=Wrapped(3)) != key(env=Wrapped(4))
+
+
+def test_a_second_run_of_a_configuration_reuses_its_programs_and_matches(fresh_programs,
+                                                                         monkeypatch):
+    traced = []
+    export_flat = programs.export_flat
+    monkeypatch.setattr(programs, "export_flat",
+                        lambda fn, *a, **k: traced.append(fn) or export_flat(fn, *a, **k))
+    first = pgax.train("ppo", "CartPole-v1", **TINY)
+    assert len(traced) == 2 and len(programs._programs) == 1  # init and chunk, kept
+    second = pgax.train("ppo", "CartPole-v1", **TINY)
+    assert len(traced) == 2 and len(programs._programs) == 1  # reused, not traced again
+    _same_run(first, second)
+    other = pgax.train("ppo", "CartPole-v1", **dict(TINY, learning_rate=3e-3))
+    assert len(programs._programs) == 2
+    assert not np.array_equal(other.metrics["policy_loss"], first.metrics["policy_loss"])
+
+
+def test_a_fresh_process_loads_the_programs_from_disk_instead_of_tracing(fresh_programs,
+                                                                         monkeypatch):
+    first = pgax.train("ppo", "CartPole-v1", **TINY)
+    saved = sorted(p.name.split("-")[1] for p in (fresh_programs / "pgax-programs").iterdir())
+    assert saved == ["chunk.jaxexport", "init.jaxexport"]
+    programs.clear()  # what a new process starts with
+
+    def no_export(*args, **kwargs):
+        raise AssertionError("traced again instead of loading the saved program")
+
+    monkeypatch.setattr(programs, "export_flat", no_export)
+    _same_run(first, pgax.train("ppo", "CartPole-v1", **TINY))
+
+
+def test_a_damaged_saved_program_is_ignored_and_replaced(fresh_programs):
+    first = pgax.train("ppo", "CartPole-v1", **TINY)
+    folder = fresh_programs / "pgax-programs"
+    for path in folder.iterdir():
+        data = bytearray(path.read_bytes())
+        data[len(data) // 2:] = b"\xff" * (len(data) - len(data) // 2)
+        path.write_bytes(bytes(data))
+    programs.clear()
+    _same_run(first, pgax.train("ppo", "CartPole-v1", **TINY))
+    for path in folder.iterdir():  # rewritten whole
+        assert path.read_bytes().startswith(programs.MAGIC)
+        assert b"\xff" * 64 not in path.read_bytes()
