@@ -189,7 +189,7 @@ def save(key, name: str, exported, header: dict) -> None:
         partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
         partial.write_bytes(MAGIC + struct.pack("<Q", len(text)) + text + blob)
         os.replace(partial, path)
-    except (OSError, ValueError, TypeError):
+    except (OSError, ValueError, TypeError, ImportError):  # ImportError: no flatbuffers
         return
 
 
