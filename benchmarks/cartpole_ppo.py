@@ -1,6 +1,7 @@
-"""PPO on CartPole-v1: pgax against rejax and Stable-Baselines3, same configuration, same run.
+"""PPO on CartPole-v1: pgax against rejax, PureJaxRL and Stable-Baselines3, same configuration,
+same run.
 
-    python benchmarks/cartpole_ppo.py [--quick] [--skip-setup] [--json PATH]
+    python benchmarks/cartpole_ppo.py [--quick] [--skip-setup] [--json PATH] [--purejaxrl SCRIPT]
 
 Configuration (all three): 16 envs × 128 steps, 4 epochs × 4 minibatches of 512, separate
 64×64 tanh actor and critic, Adam 2.5e-4 annealed linearly, γ 0.99, λ 0.95, clip 0.2, entropy
@@ -12,6 +13,11 @@ torch wheel), built by anchors/setup_venvs.sh. Measured, each in a fresh process
 - seconds from process start to the first greedy evaluation (10 episodes, every 10,240 steps)
   with mean return >= 475, compilation and imports included: cold (empty compilation cache)
   and warm (the cache of the cold run; JAX_COMPILATION_CACHE_DIR for rejax);
+- the wall clock of a second call of the same configuration in one process, 1 and 8 seeds, for
+  pgax, rejax and PureJaxRL: what a sweep, a tuning trial or a notebook cell pays (PureJaxRL's
+  own ppo.py, github.com/luchris429/purejaxrl, unmodified, run by a timing script given as
+  --purejaxrl SCRIPT that prints one JSON line with first_call_s and second_call_s; it runs in
+  rejax's environment; without --purejaxrl its rows are left out);
 - for pgax: this CPU's matmul throughput, the FLOPs of one iteration, and a profile.
 
 It prints a table with the ratios and writes every number to --json.
@@ -55,6 +61,21 @@ def run(python: str, script: str, *arguments: str, env: dict | None = None,
     return result
 
 
+def run_json_line(python: str, script: str, *arguments: str, timeout: float = 1800) -> dict:
+    """Run a script that prints its result as one JSON line (the PureJaxRL timing script)."""
+    started = time.time()
+    completed = subprocess.run([python, script, *arguments], timeout=timeout,
+                               capture_output=True, text=True)
+    if completed.returncode != 0:
+        sys.stderr.write(completed.stdout[-2000:] + completed.stderr[-4000:])
+        raise SystemExit(f"{script} {' '.join(arguments)} failed ({completed.returncode})")
+    result = json.loads(completed.stdout.strip().splitlines()[-1])
+    result["process_wall_s"] = time.time() - started
+    print(f"  {Path(script).name} {' '.join(arguments)}: {result['process_wall_s']:.1f} s",
+          flush=True)
+    return result
+
+
 def sb3_python(skip_setup: bool) -> str:
     """The sb3 anchor venv's python, building the venv first unless told not to."""
     if not skip_setup:
@@ -78,6 +99,10 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="100k steps, for a smoke test")
     parser.add_argument("--skip-setup", action="store_true", help="use the venvs as they are")
     parser.add_argument("--json", default=str(HERE / "results" / "cartpole_ppo.json"))
+    parser.add_argument("--purejaxrl", default=None, metavar="SCRIPT",
+                        help="PureJaxRL's timing script (run with the rejax venv's python)")
+    parser.add_argument("--only-second-call", action="store_true",
+                        help="only the second-call table (pgax, rejax, PureJaxRL)")
     args = parser.parse_args()
 
     if not args.skip_setup:
@@ -91,6 +116,22 @@ def main() -> int:
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.processor() or ''}",
         "python": platform.python_version(),
     }
+
+    print("second call of the same configuration")
+    for seeds in (1, 8):
+        results[f"pgax_second_call_{seeds}"] = run(
+            pgax_python, "pgax_ppo.py", "--mode", "throughput", "--seeds", str(seeds), *steps)
+        results[f"rejax_second_call_{seeds}"] = run(
+            rejax_python, "rejax_ppo.py", "--mode", "throughput", "--seeds", str(seeds), *steps)
+        if args.purejaxrl:
+            results[f"purejaxrl_second_call_{seeds}"] = run_json_line(
+                rejax_python, args.purejaxrl, "--seeds", str(seeds), *steps)
+    if args.only_second_call:
+        results["second_call_summary"] = summarise_second_call(results)
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {args.json}")
+        return 0
 
     print("hardware and profile (pgax)")
     results["hardware"] = run(pgax_python, "pgax_ppo.py", "--mode", "hardware")
@@ -119,6 +160,7 @@ def main() -> int:
 
     table = summarise(results)
     results["summary"] = table
+    results["second_call_summary"] = summarise_second_call(results)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.json}")
@@ -181,6 +223,29 @@ def summarise(r: dict) -> dict:
         print(f"profile of 20 iterations ({profile['wall_ms']:.0f} ms): "
               + ", ".join(f"{k} {v:.0f} ms" for k, v in profile["by_kind_ms"].items())
               + f"; between operations {profile['dispatch_and_loop_ms']:.0f} ms")
+    return summary
+
+
+def summarise_second_call(r: dict) -> dict:
+    """Seconds of the second call of the same configuration in one process, and pgax's
+    speed-up over the faster JAX peer."""
+    print(f"\n{'second call, wall s':26s} {'pgax':>8s} {'rejax':>8s} {'PureJaxRL':>10s} "
+          f"{'pgax ÷ faster peer':>19s}")
+    summary = {}
+    for seeds in (1, 8):
+        ours = r.get(f"pgax_second_call_{seeds}", {}).get("second_call_s")
+        rejax = r.get(f"rejax_second_call_{seeds}", {}).get("warm_call_s")
+        purejaxrl = r.get(f"purejaxrl_second_call_{seeds}", {}).get("second_call_s")
+        peers = [x for x in (rejax, purejaxrl) if x is not None]
+        speedup = ratio(min(peers), ours) if peers else None
+        summary[f"{seeds} seed{'s' if seeds > 1 else ''}"] = dict(
+            pgax=ours, rejax=rejax, purejaxrl=purejaxrl, speedup_vs_faster_peer=speedup)
+
+        def fmt(x, width=8):
+            return f"{x:{width}.2f}" if x is not None else f"{'—':>{width}s}"
+
+        print(f"{f'{seeds} seed(s)':26s} {fmt(ours)} {fmt(rejax)} {fmt(purejaxrl, 10)} "
+              f"{(f'{speedup:18.2f}×' if speedup else '                  —')}")
     return summary
 
 

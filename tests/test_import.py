@@ -89,7 +89,8 @@ print(json.dumps({"applied": applied, "flags": os.environ.get("XLA_FLAGS", ""),
                   "devices": jax.local_device_count(),
                   "cache_dir": jax.config.jax_compilation_cache_dir,
                   "min_compile_s": jax.config.jax_persistent_cache_min_compile_time_secs,
-                  "seaborn": type(sys.modules["seaborn"]).__name__}))
+                  "seaborn": type(sys.modules["seaborn"]).__name__,
+                  "pyplot": type(sys.modules["matplotlib.pyplot"]).__name__}))
 """, PGAX_CACHE_DIR=str(tmp_path / "xla"))
     cores = len(os.sched_getaffinity(0))
     assert "--xla_backend_optimization_level=1" in found["flags"]
@@ -98,6 +99,7 @@ print(json.dumps({"applied": applied, "flags": os.environ.get("XLA_FLAGS", ""),
     assert found["cache_dir"] == str(tmp_path / "xla") == found["applied"]["compilation_cache"]
     assert found["min_compile_s"] == 0
     assert found["seaborn"] == "_Deferred" and found["applied"]["seaborn_deferred"]
+    assert found["pyplot"] == "_Deferred"
     assert found["applied"]["xla_flags"] == found["flags"]
     assert found["applied"]["cores"] is None and found["applied"]["skipped"] == []
 
@@ -128,3 +130,25 @@ def test_configure_refuses_a_core_count_that_is_not_a_positive_integer():
     for cores in (0, -1, 1.5, True, "2"):
         with pytest.raises(ConfigError, match="cores is"):
             process.configure(cores=cores)
+
+
+def test_a_deferred_pyplot_is_the_real_one_on_first_use_and_pgax_plots_without_it(tmp_path):
+    found = run_python(r"""
+import json, sys
+import pgax
+pgax.process.configure(compilation_cache=False)
+import gymnax
+gymnax.make("Catch-bsuite")  # imports matplotlib.pyplot at module level
+from pgax.io import plots
+from pgax.io.files import save_figure
+figure = plots.new_figure((3, 2))
+figure.subplots().plot([0, 1], [1, 0])
+save_figure(figure, sys.argv[1])
+still = type(sys.modules["matplotlib.pyplot"]).__name__
+import matplotlib.pyplot as plt
+plt.figure()
+print(json.dumps({"still": still, "after": type(sys.modules["matplotlib.pyplot"]).__name__,
+                  "figures": len(plt.get_fignums())}))
+""", str(tmp_path / "figure.png"))
+    assert found == {"still": "_Deferred", "after": "module", "figures": 1}
+    assert (tmp_path / "figure.png").stat().st_size > 0

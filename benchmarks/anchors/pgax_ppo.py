@@ -4,9 +4,11 @@ Same command line and JSON as rejax_ppo.py and sb3_ppo.py, run with pgax's own e
 
     python benchmarks/anchors/pgax_ppo.py --mode solve|throughput [--seeds K] [--json F]
 
-* ``--mode throughput``: `pgax.train` with one evaluation at the end; steps/s is the run's
-  `steps_per_second` (training only: the program is compiled ahead of time and its compile
-  time is reported apart), per seed and over all seeds.
+* ``--mode throughput``: `pgax.train` with one evaluation at the end, twice; steps/s is the
+  first run's `steps_per_second` (training only: the program is compiled ahead of time and
+  its compile time is reported apart), per seed and over all seeds, and `second_call_s` the
+  whole wall clock of the second call of the same configuration (another seed), which is
+  what the JAX peers' `second_call_s` / `warm_call_s` measure.
 * ``--mode hardware``: this CPU's XLA matmul throughput (GFLOP/s) at the shapes of this
   network's update ([512, 64] × [64, 64]) and at a large square shape, and the FLOPs of one
   PPO iteration of the configuration, counted from the layer sizes.
@@ -150,9 +152,16 @@ def main():
                          evals=evals, eval_episodes=args.eval_episodes, progress=False,
                          stop_at_return=args.threshold, learning_rate=args.lr, **CONFIG)
     else:
+        first_started = time.time()
         run = pgax.train("ppo", "CartPole-v1", args.steps, seeds=args.seeds, seed=args.seed,
                          evals=1, eval_episodes=2, progress=False, learning_rate=args.lr,
                          **CONFIG)
+        first_call_s = time.time() - first_started
+        second_started = time.time()  # the same configuration again: what a sweep pays
+        second = pgax.train("ppo", "CartPole-v1", args.steps, seeds=args.seeds,
+                            seed=args.seed + 1, evals=1, eval_episodes=2, progress=False,
+                            learning_rate=args.lr, **CONFIG)
+        second_call_s = time.time() - second_started
     result = dict(
         library="pgax", mode=args.mode, seeds=args.seeds,
         versions={m: version(m) for m in ("pgax", "gymnax", "jax", "jaxlib", "flax", "optax")},
@@ -166,7 +175,12 @@ def main():
     )
     if args.mode == "throughput":
         result.update(steps_per_s=run.steps_per_second / run.runs,
-                      agg_steps_per_s=run.steps_per_second)
+                      agg_steps_per_s=run.steps_per_second,
+                      first_call_s=first_call_s, second_call_s=second_call_s,
+                      second_call_compile_s=second.compile_s,
+                      second_call_train_s=second.train_s,
+                      second_call_steps_per_s=run.steps / second_call_s,
+                      second_call_agg_steps_per_s=run.steps * run.runs / second_call_s)
     else:
         means = run.eval_returns.mean(axis=(1, 2))
         solved = run.solved_at_s is not None

@@ -9,7 +9,8 @@ Importing this module changes nothing. Two tools:
   `import name` is cheap until something touches the module; the real import runs on the
   first attribute access and the stand-in then forwards to the real module. gymnax imports
   seaborn at import time for its Pong renderer only, which costs about 0.7 s of a cold start
-  (BENCHMARKS.md); `pgax.process.configure(defer_seaborn=True)` is the only caller.
+  (BENCHMARKS.md), and matplotlib.pyplot for bsuite Catch's;
+  `pgax.process.configure(defer_seaborn=True)` is the only caller.
   (importlib.util.LazyLoader cannot do this: the import statement itself touches
   `__spec__`, which makes LazyLoader load at once.)
 """

@@ -57,9 +57,10 @@ def configure(cores: int | None = None, xla_flags: bool = True,
       `jax_compilation_cache_dir` is set already, and caches every program however quick
       its compilation: a second run of a configuration skips compiling. A path uses that
       directory instead.
-    - `defer_seaborn=True` puts a stand-in `seaborn` in `sys.modules` that imports the real
-      one on first use: gymnax imports seaborn for its Pong renderer only, which is ~0.7 s
-      of a cold start.
+    - `defer_seaborn=True` puts stand-ins for `seaborn` and `matplotlib.pyplot` in
+      `sys.modules` that import the real modules on first use: gymnax imports seaborn for
+      its Pong renderer and pyplot for bsuite Catch's, which are ~0.7 s and ~0.3 s of a cold
+      start (pgax draws its figures without pyplot).
 
     Returns {"xla_flags": XLA_FLAGS as set (None: not applied), "cores": the cores the
     backend was started on (None: not started here), "cores_from": "cores" or
@@ -77,6 +78,7 @@ def configure(cores: int | None = None, xla_flags: bool = True,
                      "compilation_cache": None, "seaborn_deferred": False, "skipped": []}
     if defer_seaborn:
         _lazy.defer_import("seaborn")
+        _lazy.defer_import("matplotlib.pyplot")
         applied["seaborn_deferred"] = _lazy.is_stand_in(sys.modules.get("seaborn"))
 
     requested = _xla.requested_cores()

@@ -11,6 +11,8 @@ import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from pgax import _lazy
+
 
 def _umask() -> int:
     mask = os.umask(0)
@@ -84,6 +86,6 @@ def save_figure(figure, path: Path, dpi: int = 120) -> None:
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=dpi, bbox_inches="tight")
     pyplot = sys.modules.get("matplotlib.pyplot")  # never imported here: that picks a backend
-    if pyplot is not None:
+    if pyplot is not None and not _lazy.is_stand_in(pyplot):
         pyplot.close(figure)
     write_atomic(path, buffer.getvalue())
