@@ -372,12 +372,13 @@ class CompiledTraining:
         if sharding is not None:
             keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
         self._exportable = runner.config.network.torso == "mlp" and self.program_key is not None
+        # The chunk as a function (MLP torsos), before jit: what is exported and inspected.
+        self._chunk_function = over_runs(train_chunk, 2)
         if known is not None:
             compiled_init, self.step_chunk = known
         else:
             compiled_init = self._init_program(init, keys, hyper)
             if runner.config.network.torso == "mlp":
-                self._chunk_function = over_runs(train_chunk, 2)
                 self.step_chunk = jax.jit(self._chunk_function, donate_argnums=0,
                                           **devices.jit_kwargs(sharding, 2))
             else:
