@@ -117,9 +117,13 @@ def _is_jax_array(value) -> bool:
 
 
 def program_key(*parts):
-    """The key of a program built from `parts`, or None if one of them cannot be described."""
+    """The key of a program built from `parts`, or None if one of them cannot be described
+    or PGAX_PROGRAM_CACHE=0 switches the cache off (every run then traces and compiles for
+    itself, with JAX's compilation cache only)."""
     import jax
 
+    if os.environ.get("PGAX_PROGRAM_CACHE", "").strip() == "0":
+        return None
     try:
         return (describe(parts), bool(jax.config.jax_enable_x64), _code_digest())
     except Undescribable:
