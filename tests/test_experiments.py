@@ -157,6 +157,16 @@ def test_estimator_bias_variance_shows_the_trade_off_and_a_downhill_critic(tmp_p
         variances = [value(problem, "exact critic", f"gae, λ = {lam}", "variance")
                      for lam in ("0", "0.5", "0.9", "1")]
         assert variances == sorted(variances)
+    for problem in ("short corridor", "random MDP"):
+        reinforce = [value(problem, "exact critic", kind, "variance")
+                     for kind in ("reinforce_total", "reinforce", "reinforce_baseline")]
+        assert reinforce == sorted(reinforce, reverse=True)  # each refinement lowers it
+        (is_,) = [r for r in rows if r["problem"].startswith(problem)
+                  and r["critic"] == "exact critic" and r["estimator"] == "importance_sampled"]
+        assert is_["sampled_bias"] < 4 * is_["noise_floor"]  # unbiased for π's gradient
+    vtrace = [r for r in rows if r["problem"] == "short corridor" and r["critic"] ==
+              "exact critic" and r["estimator"].startswith("vtrace")]
+    assert len(vtrace) == 2 and all(r["sampled_bias"] > 5 * r["noise_floor"] for r in vtrace)
     corridor = summary["problems"]["short corridor"]["downhill_case"]
     assert corridor["cosine"] < -0.99 and corridor["sampled_mean_dot_true_gradient"] < 0
     assert summary["problems"]["random MDP (γ = 0.9)"]["downhill_case"]["cosine"] < 0

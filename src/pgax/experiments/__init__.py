@@ -48,7 +48,7 @@ EXPERIMENTS: dict[str, tuple[Callable, int, str]] = {
 
 
 # Peak memory per run, the slope of the peak resident size between 64 and 512 runs (2 and 6
-# for off-policy-lag, 64 and 1024 for td-fixed-points; 4000 and 20000 episodes for
+# for off-policy-lag, 64 and 1024 for td-fixed-points; 2000 and 8000 episodes for
 # estimator-bias-variance, whose runs are episodes) measured on Linux with jaxlib 0.10: what
 # `runs` is checked against before anything is computed (--runs 100000000 of gradient-bandit
 # used to compute for 89 s and die out of memory).
@@ -60,7 +60,7 @@ BYTES_PER_RUN = {
     "rock-paper-scissors": 1.07e6,
     "gradient-free": 279e3,
     "off-policy-lag": 5.6e6,
-    "estimator-bias-variance": 86e3,
+    "estimator-bias-variance": 304e3,
     "td-fixed-points": 6e3,
 }
 

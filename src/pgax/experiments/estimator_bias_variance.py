@@ -8,6 +8,12 @@ downhill. The bias is exact (closed form); the variance per episode is sampled (
 episodes per estimator). The third row searches random wrong critics v_π + σz, z ~ N(0, I),
 and shows how often the expected update of each estimator has a negative cosine with ∇J as
 the critic's error σ grows; the most negative case found is measured on samples as well.
+
+The table (summary.json's "estimates") also holds the estimators that are not curves:
+REINFORCE with the total return, with reward-to-go and with the critic as baseline, PPO's
+clipped surrogate at ratio 1 (λ = 0.95), and, from episodes of a behaviour policy μ that
+differs from π (uniform on the corridor, π(right) = 0.6 against μ(right) = 0.5; uniform on
+the random MDP), per-decision importance sampling and V-trace with ρ̄ = c̄ = 1 and ∞.
 """
 
 from __future__ import annotations
@@ -71,6 +77,11 @@ def _downhill_fraction(problem, estimator, rng) -> list[float]:
     return fractions, worst
 
 
+TABLE_ONLY = (("reinforce_total", None), ("reinforce", None), ("reinforce_baseline", None),
+              ("ppo", 0.95))
+OFF_POLICY_ROWS = (("importance_sampled", None), ("vtrace", 1.0), ("vtrace", math.inf))
+
+
 def run(runs: int = 20_000, seed: int = 0, out=None, show_progress: bool = True):
     """`runs` is the number of sampled episodes per estimator (the variances' sample)."""
     from pgax.io import plots
@@ -88,10 +99,18 @@ def run(runs: int = 20_000, seed: int = 0, out=None, show_progress: bool = True)
             m, policy_fn, theta, v, wrong = problem
             key = jax.random.PRNGKey(seed)
             measured = {}
+            behaviour = np.full((m.num_states, m.num_actions), 1.0 / m.num_actions)
+            table_only = [Estimator(kind, p) for kind, p in TABLE_ONLY]
+            off_policy = [Estimator(kind, p) for kind, p in OFF_POLICY_ROWS]
             for critic_name, critic in (("exact critic", v), ("wrong critic", wrong)):
-                for r in measure(m, policy_fn, theta, critic, estimators, key, runs, 150):
+                for r in measure(m, policy_fn, theta, critic, estimators + table_only, key,
+                                 runs, 150):
                     measured[critic_name, r.estimator] = r
                     rows.append({"problem": name, "critic": critic_name, **r.row()})
+                for r in measure(m, policy_fn, theta, critic, off_policy, key, runs, 400,
+                                 behaviour=behaviour):
+                    rows.append({"problem": name, "critic": critic_name,
+                                 "behaviour": "uniform", **r.row()})
             for row, (kind, values, axis_name) in enumerate(
                     (("n_step", NS, "n"), ("gae", LAMBDAS, "λ"))):
                 x = np.array([INFINITY_AT if math.isinf(p) else p for p in values], float)
