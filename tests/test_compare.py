@@ -10,10 +10,13 @@ import pytest
 from scipy import stats
 
 import pgax
+from pgax.errors import ConfigError
 from pgax.training.compare import (
+    aggregate,
     bootstrap_interval,
     improvement_interval,
     iqm,
+    load_groups,
     probability_of_improvement,
 )
 
@@ -85,3 +88,63 @@ def test_pgax_compare_groups_runs_by_algorithm_and_sweep_value(tmp_path):
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 0
     missing = _pgax("compare", "nowhere", cwd=tmp_path)
     assert missing.returncode == 2 and "no results.json" in missing.stderr
+
+
+def _results(directory, algo, env, finals, steps=(1000, 2000)):
+    """A results.json with one evaluation curve per run ending at `finals`."""
+    directory.mkdir(parents=True)
+    curves = [[0.5 * f, f] for f in finals]
+    (directory / "results.json").write_text(json.dumps({
+        "algo": algo, "env": env,
+        "eval_curve": {"steps": list(steps), "return_per_run": np.asarray(curves).T.tolist()},
+        "run_settings": [{"seed": i, "sweep": {}} for i in range(len(finals))]}))
+
+
+def test_across_tasks_scores_are_normalised_pooled_and_stratified(tmp_path):
+    # Two tasks on very different scales: ppo is better on both.
+    _results(tmp_path / "ppo-a", "ppo", "TaskA", [90.0, 100.0, 95.0, 80.0])
+    _results(tmp_path / "a2c-a", "a2c", "TaskA", [10.0, 30.0, 20.0])
+    _results(tmp_path / "ppo-b", "ppo", "TaskB", [-1.0, -2.0, -1.5])
+    _results(tmp_path / "a2c-b", "a2c", "TaskB", [-9.0, -8.0, -10.0, -7.0, -9.5])
+    groups = load_groups([tmp_path / d for d in ("ppo-a", "a2c-a", "ppo-b", "a2c-b")])
+    across = aggregate(groups, samples=4000, seed=1)
+    assert across["normalisation"]["TaskA"] == {"low": 10.0, "high": 100.0, "from": "runs"}
+    ppo = across["methods"]["ppo"]
+    a = (np.array([90, 100, 95, 80]) - 10) / 90
+    b = (np.array([-1, -2, -1.5]) + 10) / 9
+    assert ppo["runs"] == 7 and ppo["tasks"] == ["TaskA", "TaskB"]
+    assert ppo["mean"]["estimate"] == pytest.approx(np.mean(np.r_[a, b]))
+    assert ppo["iqm"]["estimate"] == pytest.approx(iqm(np.r_[a, b]))
+    # The stratified bootstrap keeps each task's share: its resampled means stay between the
+    # extremes of the per-task means weighted 4 : 3, never all-TaskA or all-TaskB.
+    assert ppo["mean"]["low"] >= (4 * a.min() + 3 * b.min()) / 7 - 1e-9
+    assert ppo["mean"]["high"] <= (4 * a.max() + 3 * b.max()) / 7 + 1e-9
+    assert ppo["mean"]["low"] < ppo["mean"]["estimate"] < ppo["mean"]["high"]
+    (pair,) = across["probability_of_improvement"]
+    assert pair["method"] == "ppo" and pair["over"] == "a2c" and pair["estimate"] == 1.0
+    with_reference = aggregate(groups, references={"TaskA": (0.0, 200.0)})
+    assert with_reference["normalisation"]["TaskA"]["from"] == "reference"
+    assert with_reference["methods"]["ppo"]["mean"]["estimate"] == pytest.approx(
+        np.mean(np.r_[np.array([90, 100, 95, 80]) / 200, b]))
+    with pytest.raises(ConfigError, match="no compared run has"):
+        aggregate(groups, references={"TaskC": (0.0, 1.0)})
+    with pytest.raises(ConfigError, match="must be above"):
+        aggregate(groups, references={"TaskA": (5.0, 5.0)})
+    assert aggregate({k: v for k, v in groups.items() if v["env"] == "TaskA"}) is None
+
+
+def test_pgax_compare_prints_the_across_task_table_and_refuses_a_bad_reference(tmp_path):
+    _results(tmp_path / "ppo-a", "ppo", "TaskA", [90.0, 100.0])
+    _results(tmp_path / "ppo-b", "ppo", "TaskB", [-1.0, -2.0])
+    _results(tmp_path / "a2c-a", "a2c", "TaskA", [10.0, 30.0])
+    _results(tmp_path / "a2c-b", "a2c", "TaskB", [-9.0, -8.0])
+    done = _pgax("compare", "ppo-a", "ppo-b", "a2c-a", "a2c-b", "--out", "cmp",
+                 "--reference", "TaskA=0:100", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "across tasks" in done.stdout and "P(ppo > a2c) over 2 tasks: 1.00" in done.stdout
+    report = json.loads((tmp_path / "cmp" / "compare.json").read_text())
+    assert report["aggregate"]["normalisation"]["TaskA"]["from"] == "reference"
+    bad = _pgax("compare", "ppo-a", "--reference", "TaskA=zero:100", "--out", "c2",
+                cwd=tmp_path)
+    assert bad.returncode == 2 and "not ENV=LOW:HIGH" in bad.stderr
+    assert "Traceback" not in bad.stderr

@@ -475,8 +475,11 @@ class Compare:
     """Compare runs: the final return's IQM, median and mean over each group's runs with 95 %
     bootstrap intervals (Agarwal et al. 2021), the probability of improvement between every
     two groups of one environment, and their learning curves on one figure. Runs are grouped
-    by algorithm, environment and sweep value; writes compare.json and compare.png to --out
-    and prints the tables."""
+    by algorithm, environment and sweep value. Runs of two environments or more are also
+    aggregated across tasks: scores normalised per task (by --reference, or the range of the
+    compared runs), IQM / median / mean over all of a method's runs with the stratified
+    bootstrap, and the probability of improvement averaged over tasks. Writes compare.json and
+    compare.png to --out and prints the tables."""
 
     runs: tyro.conf.Positional[tuple[Path, ...]]
     """run directories (pgax train's --out)"""
@@ -486,6 +489,10 @@ class Compare:
     """bootstrap resamples"""
     seed: int = 0
     """seed of the bootstrap"""
+    reference: tuple[str, ...] = ()
+    """ENV=LOW:HIGH reference scores of a task for the across-task normalisation
+    (e.g. CartPole-v1=22:500, a random and the best return); default: the compared runs'
+    lowest and highest final return on that task"""
 
     def __post_init__(self):
         if not validating():
@@ -493,6 +500,22 @@ class Compare:
         if isinstance(self.samples, bool) or not isinstance(self.samples, int) \
                 or self.samples < 100:
             raise ConfigError(f"--samples is {self.samples!r}; it must be an integer >= 100.")
+        self.references()
+
+    def references(self) -> dict[str, tuple[float, float]]:
+        """--reference as {env: (low, high)}, or a ConfigError naming the bad entry."""
+        found = {}
+        for entry in self.reference:
+            env, _, scores = entry.rpartition("=")
+            low, _, high = scores.partition(":")
+            try:
+                found[env] = (float(low), float(high))
+            except ValueError:
+                env = ""
+            if not env:
+                raise ConfigError(f"--reference {entry!r} is not ENV=LOW:HIGH; give e.g. "
+                                  "CartPole-v1=22:500.")
+        return found
 
 
 def run_compare(config: Compare) -> dict:
@@ -503,7 +526,8 @@ def run_compare(config: Compare) -> dict:
     from pgax.training.compare import STATISTICS, compare
 
     check_output_directory(config.out, "--out")
-    report = compare(config.runs, config.out, config.samples, config.seed)
+    report = compare(config.runs, config.out, config.samples, config.seed,
+                     config.references())
     table = Table(title="final evaluation return over runs (95 % bootstrap intervals)")
     table.add_column("group")
     table.add_column("runs", justify="right")
@@ -523,6 +547,25 @@ def run_compare(config: Compare) -> dict:
             pairs.add_row(row["group"], row["over"], f"{row['estimate']:.2f} "
                           f"[{row['low']:.2f}, {row['high']:.2f}]")
         console.print(pairs)
+    across = report["aggregate"]
+    if across and across["methods"]:
+        table = Table(title="across tasks: normalised final score (stratified bootstrap, 95 %)")
+        table.add_column("method")
+        table.add_column("tasks", justify="right")
+        table.add_column("runs", justify="right")
+        for name in STATISTICS:
+            table.add_column(name.upper() if name == "iqm" else name, justify="right")
+        for method, row in across["methods"].items():
+            table.add_row(method, str(len(row["tasks"])), str(row["runs"]), *(
+                f"{row[n]['estimate']:.2f} [{row[n]['low']:.2f}, {row[n]['high']:.2f}]"
+                for n in STATISTICS))
+        console.print(table)
+        for row in across["probability_of_improvement"]:
+            console.print(f"  P({row['method']} > {row['over']}) over {len(row['tasks'])} "
+                          f"tasks: {row['estimate']:.2f} [{row['low']:.2f}, {row['high']:.2f}]")
+        console.print("  normalised by: " + ", ".join(
+            f"{env} {n['low']:g}..{n['high']:g} ({n['from']})"
+            for env, n in across["normalisation"].items()))
     console.print(f"wrote {config.out / 'compare.json'} and {config.out / 'compare.png'}")
     return report
 

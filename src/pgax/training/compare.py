@@ -10,6 +10,16 @@ curve over evaluations with its band; and between every two groups of one enviro
 probability of improvement P(X > Y) with its interval — the aggregate statistics of Agarwal et
 al. 2021 (arXiv 2108.13264, rliable), for one task, where their stratified bootstrap is the
 bootstrap over runs.
+
+Across tasks (`aggregate`, when the runs cover two environments or more): each task's final
+returns are normalised, s = (x − low) / (high − low), with the task's reference scores
+(`references`, e.g. a random and an expert return) or else the lowest and highest final
+return of any run of that task in the comparison; a method (the label without its
+environment) is then scored by the IQM, median and mean of all its normalised scores pooled
+over tasks, with the stratified bootstrap of Agarwal et al.: every resample draws each task's
+runs with replacement within that task. The probability of improvement of one method over
+another is the mean over their common tasks of the per-task P(X > Y), bootstrapped the same
+way.
 """
 
 from __future__ import annotations
@@ -107,9 +117,94 @@ def load_groups(directories) -> dict[str, dict]:
     return groups
 
 
-def compare(directories, out=None, samples: int = 2_000, seed: int = 0) -> dict:
+def method_of(label: str, env: str) -> str:
+    """A group's label without its environment: what is compared across tasks."""
+    algo, _, rest = label.partition(f" {env}")
+    return (algo + rest).strip()
+
+
+def normalisers(groups: dict, references: dict | None = None) -> dict[str, dict]:
+    """{env: {"low", "high", "from"}}: the task's reference scores, or the range of every run's
+    final return on it (ConfigError for a reference with high <= low)."""
+    references = dict(references or {})
+    found = {}
+    for env in dict.fromkeys(g["env"] for g in groups.values()):
+        if env in references:
+            low, high = (float(x) for x in references.pop(env))
+            if not high > low:
+                raise ConfigError(f"the reference scores of {env} are {low:g}:{high:g}; the "
+                                  "high score must be above the low one.")
+            found[env] = {"low": low, "high": high, "from": "reference"}
+        else:
+            final = np.concatenate([g["final"] for g in groups.values() if g["env"] == env])
+            found[env] = {"low": float(final.min()), "high": float(final.max()),
+                          "from": "runs"}
+    if references:
+        raise ConfigError(f"reference scores were given for {', '.join(references)}, which no "
+                          f"compared run has; the environments are {', '.join(found)}.")
+    return found
+
+
+def _stratified(per_task: list[np.ndarray], samples: int, rng) -> np.ndarray:
+    """[samples, Σ runs]: each task's scores resampled with replacement within the task."""
+    return np.concatenate([scores[rng.integers(0, len(scores), (samples, len(scores)))]
+                           for scores in per_task], axis=1)
+
+
+def aggregate(groups: dict, samples: int = 2_000, seed: int = 0, references=None,
+              level: float = 0.95) -> dict | None:
+    """The across-task statistics (module docstring), or None for runs of one environment."""
+    tasks = normalisers(groups, references)
+    if len(tasks) < 2:
+        return None
+    by_method: dict[str, dict[str, np.ndarray]] = {}
+    for label, group in groups.items():
+        norm = tasks[group["env"]]
+        scores = (np.asarray(group["final"]) - norm["low"]) / max(norm["high"] - norm["low"],
+                                                                  1e-12)
+        by_method.setdefault(method_of(label, group["env"]), {})[group["env"]] = scores
+    tail = (1.0 - level) / 2
+    methods = {}
+    for method, per_task in by_method.items():
+        if len(per_task) < 2:
+            continue
+        pooled = np.concatenate(list(per_task.values()))
+        resampled = _stratified(list(per_task.values()), samples,
+                                np.random.default_rng(seed))
+        row = {"tasks": sorted(per_task), "runs": len(pooled)}
+        for name in STATISTICS:
+            low, high = np.quantile(statistic(name, resampled, axis=1), [tail, 1.0 - tail])
+            row[name] = {"estimate": float(statistic(name, pooled)), "low": float(low),
+                         "high": float(high)}
+        methods[method] = row
+    improvements = []
+    names = list(methods)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            common = sorted(set(by_method[a]) & set(by_method[b]))
+            if len(common) < 2:
+                continue
+            rng = np.random.default_rng(seed)
+            point = np.mean([probability_of_improvement(by_method[a][t], by_method[b][t])
+                             for t in common])
+            per_sample = np.mean([probability_of_improvement(
+                by_method[a][t][rng.integers(0, len(by_method[a][t]),
+                                             (samples, len(by_method[a][t])))],
+                by_method[b][t][rng.integers(0, len(by_method[b][t]),
+                                             (samples, len(by_method[b][t])))])
+                for t in common], axis=0)
+            low, high = np.quantile(per_sample, [tail, 1.0 - tail])
+            improvements.append({"method": a, "over": b, "tasks": common,
+                                 "estimate": float(point), "low": float(low),
+                                 "high": float(high)})
+    return {"normalisation": tasks, "methods": methods, "probability_of_improvement":
+            improvements}
+
+
+def compare(directories, out=None, samples: int = 2_000, seed: int = 0,
+            references: dict | None = None) -> dict:
     """The table and figure of `directories`' runs; writes compare.json and compare.png to
-    `out` when given."""
+    `out` when given. `references` {env: (low, high)} normalise the across-task scores."""
     groups = load_groups(directories)
     table = {}
     for label, group in groups.items():
@@ -127,7 +222,8 @@ def compare(directories, out=None, samples: int = 2_000, seed: int = 0) -> dict:
         for i, a in enumerate(labels) for b in labels[i + 1:]
         if groups[a]["env"] == groups[b]["env"]]
     report = {"groups": table, "probability_of_improvement": improvements,
-              "bootstrap_samples": samples, "level": 0.95}
+              "bootstrap_samples": samples, "level": 0.95,
+              "aggregate": aggregate(groups, samples, seed, references)}
     if out is not None:
         from pgax.io.files import save_figure, write_json
         from pgax.io.plots import new_figure
