@@ -112,6 +112,28 @@ def test_a_mujoco_agent_is_filmed_off_screen(tmp_path):
     assert first.ndim == 3 and first.shape[-1] == 3 and first.std() > 0  # a real picture
 
 
+@pytest.mark.learning  # not learning, but a whole game of Pong through the Nature CNN (~40 s)
+def test_an_atari_agent_is_filmed_from_the_raw_screen_while_it_sees_preprocessed_frames(
+        tmp_path):
+    pytest.importorskip("ale_py")
+    run = pgax.train("ppo", "ALE/Pong-v5", 2 * 32, evals=1, eval_episodes=1, progress=False,
+                     num_envs=2, rollout_length=32, minibatches=2, epochs=1)
+    run.save(tmp_path / "run")
+    report = pgax.evaluate(tmp_path / "run", episodes=1, video=tmp_path / "pong.gif")
+    video = report["video"]
+    # A whole game: an untrained policy loses nearly every point, so the score is a whole
+    # number far below zero, as in the evaluation the run itself made.
+    score = video["returns"][0]
+    assert float(score).is_integer() and -21 <= score <= -15, score
+    assert video["frames"] > 500  # one per agent step of a game of 21 points, and the reset
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(tmp_path / "pong.gif", memtest=False)
+    # Pillow merges a frame identical to the one before it into that one's duration.
+    assert 0.98 * video["frames"] <= len(frames) <= video["frames"]
+    assert frames[0].shape[:2] == (210, 160) and frames[0].std() > 0  # the game's own screen
+
+
 @pytest.mark.parametrize("args, message", [
     (["--episodes", "0"], "--episodes is 0"),
     (["--env", "Acrobot-v1"], "same spaces"),
