@@ -5,9 +5,17 @@ import functools
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from gymnax.environments.classic_control.cartpole import CartPole, EnvParams
 
 import pgax
 from pgax.runners import programs
+
+
+class Wrapped(CartPole):
+    def __init__(self, transform):
+        super().__init__()
+        self.transform = transform
+
 
 TINY = dict(steps=2048, seeds=2, evals=2, progress=False, num_envs=4, rollout_length=32,
             minibatches=2, epochs=1)
@@ -29,8 +37,6 @@ def _same_run(a, b):
 
 
 def test_equal_configurations_have_equal_keys_and_others_do_not():
-    from gymnax.environments.classic_control.cartpole import CartPole, EnvParams
-
     def key(env=None, params=None, **config):
         return programs.program_key(pgax.agents.make_config("ppo", **config),
                                     env or CartPole(), params or EnvParams())
@@ -40,11 +46,6 @@ def test_equal_configurations_have_equal_keys_and_others_do_not():
     assert key(params=EnvParams(max_steps_in_episode=200)) != key()
     assert key(params=EnvParams(gravity=jnp.asarray(9.0))) != key(
         params=EnvParams(gravity=jnp.asarray(9.5)))
-
-    class Wrapped(CartPole):
-        def __init__(self, transform):
-            super().__init__()
-            self.transform = transform
 
     assert key(env=Wrapped(lambda x: x)) is None  # behaviour in a closure: never reused
     assert key(env=Wrapped(functools.partial(abs))) is None
@@ -93,3 +94,25 @@ def test_a_damaged_saved_program_is_ignored_and_replaced(fresh_programs):
     for path in folder.iterdir():  # rewritten whole
         assert path.read_bytes().startswith(programs.MAGIC)
         assert b"\xff" * 64 not in path.read_bytes()
+
+
+class _Scaled:
+    scale = 1.0
+
+
+def test_classes_defined_in_functions_or_changed_at_run_time_are_not_confused():
+    def local_class(fault):
+        class Faulty(CartPole):
+            def step_env(self, key, state, action, params):  # closes over `fault`
+                return fault
+        return Faulty()
+
+    # Two such classes look alike by name and source; they must never share a program.
+    assert programs.program_key(local_class("reward"), EnvParams()) is None
+    before = programs.program_key(_Scaled())
+    try:
+        _Scaled.scale = 2.0
+        assert programs.program_key(_Scaled()) != before
+    finally:
+        _Scaled.scale = 1.0
+    assert programs.program_key(_Scaled()) == before

@@ -62,7 +62,7 @@ def describe(value, depth: int = 0):
         array = np.asarray(value)
         return ("array", array.dtype.str, array.shape, array.tobytes())
     if isinstance(value, type):
-        return ("type", value.__module__, value.__qualname__, _module_digest(value.__module__))
+        return ("type", *_describe_class(value, depth))
     if isinstance(value, types.FunctionType | types.MethodType | types.BuiltinFunctionType
                   | functools.partial):
         raise Undescribable(repr(value))  # its behaviour is its code and closure
@@ -72,9 +72,26 @@ def describe(value, depth: int = 0):
         if slots is None:
             raise Undescribable(repr(value))
         fields = {name: getattr(value, name) for name in slots if hasattr(value, name)}
-    kind = type(value)
-    return (kind.__module__, kind.__qualname__, _module_digest(kind.__module__),
+    return (*_describe_class(type(value), depth),
             tuple(sorted((name, describe(v, depth + 1)) for name, v in fields.items())))
+
+
+def _describe_class(kind: type, depth: int) -> tuple:
+    """A class by its module, name and the source of its module, with the plain values its
+    classes hold (a class attribute changed at run time changes the key). A class defined
+    inside a function can close over that function's variables, which no name or source
+    shows, so it has no description."""
+    if "<locals>" in kind.__qualname__:
+        raise Undescribable(f"{kind.__qualname__} is defined inside a function")
+    values = []
+    for base in kind.__mro__:
+        if base.__module__ == "builtins":
+            continue
+        for name, attribute in vars(base).items():
+            if not name.startswith("__") and (attribute is None or isinstance(
+                    attribute, bool | int | float | str | tuple)):
+                values.append((base.__qualname__, name, describe(attribute, depth + 1)))
+    return (kind.__module__, kind.__qualname__, _module_digest(kind.__module__), tuple(values))
 
 
 @functools.cache
