@@ -7,11 +7,14 @@ and the schedule), so without this cache a second `pgax.train` with the same con
 traced and lowered the whole program again: about a second for CartPole PPO, spent before its
 first step, in every sweep, tuning trial and notebook cell. Here the compiled executables are
 stored under a key made of everything the program depends on: the agent (its config, action
-space and observation shape), the environment's type, attributes and parameters, the schedule,
-the evaluation settings, the lanes and devices, the swept names and JAX's precision. Two runs
+space and observation shape), the environment's class (with its module's source and the plain
+values its classes hold), attributes and parameters, the schedule, the evaluation settings,
+the lanes and devices, the swept names, JAX's precision, pgax's source and the versions of the
+libraries traced into it. Two runs
 with equal keys trace to the same program, so the second one reuses the first one's
 executables. Anything that cannot be described by value (a lambda, an open file) makes the key
-None, and that run compiles for itself, as before.
+None (so does a class defined inside a function, which may close over its variables), and
+that run compiles for itself, as before.
 
 A fresh process starts with an empty cache, so the programs are also kept on disk beside JAX's
 persistent compilation cache (`pgax.process.enable_compilation_cache`), as `jax.export`
@@ -113,8 +116,9 @@ def _code_digest() -> tuple:
     from importlib import metadata
 
     digest = hashlib.sha256()
-    for path in sorted(Path(__file__).resolve().parents[1].rglob("*.py")):
-        digest.update(path.as_posix().encode() + b"\0" + path.read_bytes())
+    package = Path(__file__).resolve().parents[1]
+    for path in sorted(package.rglob("*.py")):  # relative names: two clones of one commit agree
+        digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes())
     versions = []
     for name in ("jax", "jaxlib", "flax", "optax", "gymnax", "numpy"):
         try:
