@@ -138,3 +138,19 @@ def check_fits_in_memory(needed_bytes: float, what: str, advice: str) -> None:
         advice = advice(available) if callable(advice) else advice
         raise ConfigError(f"{what}, {_size(needed_bytes)} in all, and this machine has "
                           f"{_size(available)} available; {advice}.")
+
+
+def import_named(spec: str, unloadable: str, not_callable: str):
+    """The callable that `spec` ('module:attribute') names. `unloadable` and `not_callable`
+    are the ConfigError sentences when it cannot be imported or is not callable; they may use
+    {spec}, {error} and {kind} (the attribute's type name)."""
+    import importlib
+
+    module_name, _, attribute = spec.partition(":")
+    try:
+        found = getattr(importlib.import_module(module_name), attribute)
+    except (ImportError, AttributeError) as error:
+        raise ConfigError(unloadable.format(spec=repr(spec), error=error)) from None
+    if not callable(found):
+        raise ConfigError(not_callable.format(spec=repr(spec), kind=type(found).__name__))
+    return found

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-import importlib
 from typing import ClassVar, Literal, NamedTuple
 
 import jax
@@ -43,6 +42,7 @@ from pgax._checks import (
     check_flags,
     check_non_negative,
     check_step_size,
+    import_named,
     validating,
 )
 from pgax.agents import sgd
@@ -460,16 +460,10 @@ def load_state_lambda(spec):
     if not isinstance(spec, str) or spec.count(":") != 1 or not all(spec.split(":")):
         raise ConfigError(f"state_lambda is {spec!r}; it must name a function as "
                           "'module:function', e.g. 'pgax.envs.gridworld:follow_aliased_cells'.")
-    module_name, attribute = spec.split(":")
-    try:
-        function = getattr(importlib.import_module(module_name), attribute)
-    except (ImportError, AttributeError) as error:
-        raise ConfigError(f"state_lambda is {spec!r}, which cannot be loaded ({error}); it "
-                          "must name an importable function as 'module:function'.") from None
-    if not callable(function):
-        raise ConfigError(f"state_lambda is {spec!r}, which is a {type(function).__name__}, "
-                          "not a function of the observations.")
-    return function
+    return import_named(
+        spec, "state_lambda is {spec}, which cannot be loaded ({error}); it must name an "
+        "importable function as 'module:function'.",
+        "state_lambda is {spec}, which is a {kind}, not a function of the observations.")
 
 
 def step_lambdas(config: AgentConfig, lam, next_observations, observation_shape):

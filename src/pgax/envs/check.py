@@ -10,7 +10,6 @@ random actions. Each check is ok, warn or fail; the report fails if any check do
 
 from __future__ import annotations
 
-import importlib
 import re
 import time
 import warnings
@@ -18,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pgax._checks import import_named
 from pgax.errors import ConfigError
 
 
@@ -34,16 +34,10 @@ def environment_factory(target: str):
     from pgax.envs.host import gymnasium_factory
 
     if ":" in target and not target.startswith(("gymnasium:", "envpool:")):
-        module_name, _, attribute = target.partition(":")
-        try:
-            factory = getattr(importlib.import_module(module_name), attribute)
-        except (ImportError, AttributeError) as error:
-            raise ConfigError(f"{target!r} is not an importable factory ({error}); give "
-                              "'module:function' with the module on the path, or a Gymnasium "
-                              "id.") from error
-        if not callable(factory):
-            raise ConfigError(f"{target!r} is a {type(factory).__name__}, not a function that "
-                              "returns a gymnasium.Env.")
+        factory = import_named(
+            target, "{spec} is not an importable factory ({error}); give 'module:function' "
+            "with the module on the path, or a Gymnasium id.",
+            "{spec} is a {kind}, not a function that returns a gymnasium.Env.")
         return target, factory
     parsed = env_ids.parse(target)
     if not parsed.on_host:
