@@ -534,6 +534,75 @@ def test_trpo_step_keeps_the_kl_limit_and_improves_the_surrogate():
                                                               rel=1e-3, abs=1e-6)
 
 
+def _trpo_inputs(agent, state, key, steps=16, envs_=4):
+    batch = _batch(key, agent, state, steps=steps, envs_=envs_)
+    advantages, _, _ = agent.advantages(state, batch)
+    adv = advantages.reshape(-1)
+    return (batch.observations.reshape(-1, 4), batch.actions.reshape(-1),
+            batch.log_probs.reshape(-1), batch.policy_outputs.reshape(-1, 3),
+            (adv - adv.mean()) / (adv.std() + 1e-8))
+
+
+def _natural_step_against_closed_form(every: int, max_kl: float = 0.02) -> int:
+    """natural_policy_step's move against the closed form; returns the first accepted k."""
+    from jax.flatten_util import ravel_pytree
+
+    from pgax.agents.trpo import join_actor, natural_policy_step, split_actor
+    from pgax.nets.networks import kl_divergence, log_prob
+
+    agent = _agent("trpo", hidden_sizes=(3,), num_envs=4, rollout_length=16, max_kl=max_kl,
+                   cg_iterations=100, fisher_subsample=every)
+    state = agent.init(jax.random.PRNGKey(0), 10)
+    obs, actions, old_log_probs, old, adv = _trpo_inputs(agent, state, jax.random.PRNGKey(3))
+    actor, rest = split_actor(state.params)
+    flat, unravel = ravel_pytree(actor)
+    assert flat.size <= 100  # so that 100 CG iterations are exact
+
+    def outputs(f, o=obs):
+        return agent.policy_outputs(join_actor(unravel(f), rest), o)[0]
+
+    def mean_kl(f, o=obs, reference=old):
+        return jnp.mean(kl_divergence(agent.action_spec, reference, outputs(f, o)))
+
+    def surrogate(f):
+        return jnp.mean(jnp.exp(log_prob(agent.action_spec, outputs(f), actions)
+                                - old_log_probs) * adv)
+
+    fisher = np.asarray(jax.hessian(lambda f: mean_kl(f, obs[::every], old[::every]))(flat),
+                        np.float64) + 0.1 * np.eye(flat.size)
+    g = np.asarray(jax.grad(surrogate)(flat), np.float64)
+    x = np.linalg.solve(fisher, g)
+    full = np.sqrt(2 * max_kl / (x @ fisher @ x)) * x
+    accepted = [k for k in range(10)
+                if float(mean_kl(flat + 0.5 ** k * full)) <= max_kl
+                and float(surrogate(flat + 0.5 ** k * full) - surrogate(flat)) > 0]
+    after, metrics = natural_policy_step(agent, state.params, obs, actions, old_log_probs,
+                                         old, adv)
+    moved = np.asarray(ravel_pytree(split_actor(after)[0])[0] - flat, np.float64)
+    assert accepted and float(metrics["trpo_accepted"]) == 1.0
+    assert float(metrics["trpo_step_fraction"]) == 0.5 ** accepted[0]
+    np.testing.assert_allclose(moved, 0.5 ** accepted[0] * full, rtol=2e-3,
+                               atol=2e-3 * np.abs(full).max())
+    return accepted[0]
+
+
+def test_trpo_step_is_the_closed_form_natural_step_with_the_first_fraction_accepted():
+    # With as many CG iterations as actor parameters, CG solves (F + λI)x = g exactly, so the
+    # step is a fraction 2^−k of √(2δ / xᵀ(F+λI)x)·x for the first k that keeps KL̄ ≤ δ and
+    # improves L; F is the Hessian of KL̄ over the samples the Fisher uses (every k-th).
+    # Measured: the full step for the whole batch and for every 3rd sample; a Fisher of 4
+    # samples (every 16th) underestimates the batch's KL̄, so its full step breaks δ and is
+    # halved once.
+    assert [_natural_step_against_closed_form(every) for every in (1, 3, 16)] == [0, 0, 1]
+
+
+def test_trpo_refuses_a_fisher_subsample_larger_than_its_batch():
+    with pytest.raises(ConfigError, match="fisher_subsample is 65, more than the 64 samples"):
+        agents.make_config("trpo", num_envs=4, rollout_length=16, fisher_subsample=65)
+    with pytest.raises(ConfigError, match="fisher_subsample"):
+        agents.make_config("trpo", fisher_subsample=0)
+
+
 @pytest.mark.learning
 def test_trpo_solves_cartpole():
     run = train("trpo", "CartPole-v1", 300_000, seeds=2, progress=False, evals=2)

@@ -7,9 +7,16 @@ With g = ∇L(θ_old) and F the Fisher matrix (the Hessian of KL̄ at θ_old), t
 x ≈ F⁻¹g comes from `cg_iterations` of conjugate gradient on Fisher-vector products
 F v = ∇(∇KL̄ · v) (never forming F), damped by `cg_damping`; the full step is
 √(2δ / xᵀFx) · x, and a backtracking line search halves it until the KL limit holds and the
-surrogate improves (Appendix C). The critic is regressed separately, by `epochs` ×
-`minibatches` Adam steps on the value loss alone. Lecture 6: "careful updates", trust
-regions. Separate actor and critic torsos only.
+surrogate improves (Appendix C).
+
+Cost: ∇KL̄ is linearised once per step, so each Fisher-vector product is one tangent pass
+(not a fresh forward and backward pass); with `fisher_subsample` = k the products use every
+k-th sample of the batch, as OpenAI Baselines' TRPO does with k = 5 (the Fisher matrix is an
+average over samples, which a fifth of them estimates); the line search stops at the first
+fraction it accepts instead of evaluating all `line_search_steps` of them.
+
+The critic is regressed separately, by `epochs` × `minibatches` Adam steps on the value loss
+alone. Lecture 6: "careful updates", trust regions. Separate actor and critic torsos only.
 """
 
 from __future__ import annotations
@@ -55,6 +62,9 @@ class TRPOConfig(AgentConfig):
     """λ added to the Fisher matrix: (F + λI)x = g"""
     line_search_steps: int = 10
     """halvings of the step the line search tries"""
+    fisher_subsample: int = 1
+    """Fisher-vector products on every k-th sample of the batch (1: all of it; OpenAI
+    Baselines uses 5)"""
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
                                             "value_coef")
@@ -66,6 +76,12 @@ class TRPOConfig(AgentConfig):
         check_count("cg_iterations", self.cg_iterations)
         check_step_size("cg_damping", self.cg_damping)
         check_count("line_search_steps", self.line_search_steps)
+        check_count("fisher_subsample", self.fisher_subsample)
+        if self.fisher_subsample > self.num_envs * self.rollout_length:
+            raise ConfigError(
+                f"fisher_subsample is {self.fisher_subsample}, more than the "
+                f"{self.num_envs * self.rollout_length} samples of a batch (num_envs × "
+                "rollout_length); use 1 (every sample) up to that.")
         if self.network.shared_torso:
             raise ConfigError(
                 "trpo takes a natural-gradient step on the actor alone and regresses the "
@@ -113,40 +129,55 @@ def natural_policy_step(agent, params, observations, actions, old_log_probs, old
     actor, rest = split_actor(params)
     flat_actor, unravel = ravel_pytree(actor)
 
-    def outputs_of(flat):
+    def outputs_of(flat, observations=observations):
         return agent.policy_outputs(join_actor(unravel(flat), rest), observations)[0]
 
     def surrogate(flat):
         ratio = jnp.exp(dist.log_prob(outputs_of(flat), actions) - old_log_probs)
         return jnp.mean(ratio * advantages)
 
-    def mean_kl(flat):
-        return jnp.mean(dist.kl(old_outputs, outputs_of(flat)))
+    def mean_kl(flat, observations=observations, old_outputs=old_outputs):
+        return jnp.mean(dist.kl(old_outputs, outputs_of(flat, observations)))
 
     gradient = jax.grad(surrogate)(flat_actor)
-    kl_gradient = jax.grad(mean_kl)
+    every = config.fisher_subsample
+    fisher_observations = jax.tree.map(lambda x: x[::every], observations)
+    fisher_old = jax.tree.map(lambda x: x[::every], old_outputs)
+    # F v = ∂/∂ε ∇KL̄(θ + εv): linearised once, so each product is one tangent pass.
+    _, kl_hessian = jax.linearize(
+        jax.grad(lambda flat: mean_kl(flat, fisher_observations, fisher_old)), flat_actor)
 
     def fisher_vector(v):
-        return jax.jvp(kl_gradient, (flat_actor,), (v,))[1] + config.cg_damping * v
+        return kl_hessian(v) + config.cg_damping * v
 
     direction = conjugate_gradient(fisher_vector, gradient, config.cg_iterations)
     curvature = jnp.dot(direction, fisher_vector(direction))
     full_step = jnp.sqrt(2.0 * config.max_kl / jnp.maximum(curvature, 1e-12)) * direction
     old_surrogate = surrogate(flat_actor)
 
-    fractions = 0.5 ** jnp.arange(config.line_search_steps, dtype=jnp.float32)
-    candidates = flat_actor[None, :] + fractions[:, None] * full_step[None, :]
-    improvements = jax.vmap(surrogate)(candidates) - old_surrogate
-    kls = jax.vmap(mean_kl)(candidates)
-    acceptable = (kls <= config.max_kl) & (improvements > 0)
-    first = jnp.argmax(acceptable)
-    accepted = jnp.any(acceptable)
-    new_flat = jnp.where(accepted, candidates[first], flat_actor)
+    def evaluate(k):
+        candidate = flat_actor + 0.5 ** k.astype(jnp.float32) * full_step
+        kl, improvement = mean_kl(candidate), surrogate(candidate) - old_surrogate
+        return kl, improvement, (kl <= config.max_kl) & (improvement > 0)
+
+    def not_accepted(carry):
+        k, _, _, accepted = carry
+        return (k < config.line_search_steps - 1) & ~accepted
+
+    def try_next(carry):
+        k = carry[0] + 1
+        return (k, *evaluate(k))
+
+    # Backtracking: halve the step until it is inside the trust region and improves L.
+    k, kl, improvement, accepted = jax.lax.while_loop(
+        not_accepted, try_next, (jnp.int32(0), *evaluate(jnp.int32(0))))
+    fraction = 0.5 ** k.astype(jnp.float32)
+    new_flat = jnp.where(accepted, flat_actor + fraction * full_step, flat_actor)
     metrics = {
         "trpo_accepted": accepted.astype(jnp.float32),
-        "trpo_step_fraction": jnp.where(accepted, fractions[first], 0.0),
-        "trpo_kl": jnp.where(accepted, kls[first], 0.0),
-        "trpo_improvement": jnp.where(accepted, improvements[first], 0.0),
+        "trpo_step_fraction": jnp.where(accepted, fraction, 0.0),
+        "trpo_kl": jnp.where(accepted, kl, 0.0),
+        "trpo_improvement": jnp.where(accepted, improvement, 0.0),
     }
     return join_actor(unravel(new_flat), rest), metrics
 
