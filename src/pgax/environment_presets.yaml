@@ -101,6 +101,21 @@ Breakout-MinAtar:
     rollout_length: 64
     minibatches: 8
     learning_rate: 5.0e-3
+  # Found by `pgax tune a2c --env Breakout-MinAtar --steps 1000000 --trials 16 --evals 5
+  # --shared-torso --num-envs 32 --rollout-length 10 --optimizer adam` over learning_rate,
+  # entropy_coef, gae_lambda and value_coef (trial 3: 24.4 on its one seed; rounded here);
+  # a strong entropy bonus and a short λ. The A2C defaults on the minatar family: 1.4 / 1.6 /
+  # 1.6 at 300k steps.
+  a2c:
+    steps: 1000000
+    shared_torso: true
+    num_envs: 32
+    rollout_length: 10
+    optimizer: adam
+    learning_rate: 2.2e-3
+    entropy_coef: 0.044
+    gae_lambda: 0.8
+    value_coef: 0.75
 
 MemoryChain:
   # bsuite's memory chain needs memory: a memoryless policy scores 0 in expectation.
