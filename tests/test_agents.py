@@ -543,7 +543,8 @@ def _trpo_inputs(agent, state, key, steps=16, envs_=4):
             (adv - adv.mean()) / (adv.std() + 1e-8))
 
 
-def _natural_step_against_closed_form(every: int, max_kl: float = 0.02) -> int:
+def _natural_step_against_closed_form(every: int, max_kl: float = 0.02,
+                                      entropy_coef: float = 0.0) -> int:
     """natural_policy_step's move against the closed form; returns the first accepted k."""
     from jax.flatten_util import ravel_pytree
 
@@ -551,7 +552,7 @@ def _natural_step_against_closed_form(every: int, max_kl: float = 0.02) -> int:
     from pgax.nets.networks import kl_divergence, log_prob
 
     agent = _agent("trpo", hidden_sizes=(3,), num_envs=4, rollout_length=16, max_kl=max_kl,
-                   cg_iterations=100, fisher_subsample=every)
+                   cg_iterations=100, fisher_subsample=every, entropy_coef=entropy_coef)
     state = agent.init(jax.random.PRNGKey(0), 10)
     obs, actions, old_log_probs, old, adv = _trpo_inputs(agent, state, jax.random.PRNGKey(3))
     actor, rest = split_actor(state.params)
@@ -565,8 +566,10 @@ def _natural_step_against_closed_form(every: int, max_kl: float = 0.02) -> int:
         return jnp.mean(kl_divergence(agent.action_spec, reference, outputs(f, o)))
 
     def surrogate(f):
+        probabilities = jax.nn.softmax(outputs(f))  # three actions: a softmax over logits
+        entropy = -jnp.sum(probabilities * jnp.log(probabilities), axis=-1)
         return jnp.mean(jnp.exp(log_prob(agent.action_spec, outputs(f), actions)
-                                - old_log_probs) * adv)
+                                - old_log_probs) * adv) + entropy_coef * jnp.mean(entropy)
 
     fisher = np.asarray(jax.hessian(lambda f: mean_kl(f, obs[::every], old[::every]))(flat),
                         np.float64) + 0.1 * np.eye(flat.size)
@@ -594,6 +597,9 @@ def test_trpo_step_is_the_closed_form_natural_step_with_the_first_fraction_accep
     # samples (every 16th) underestimates the batch's KL̄, so its full step breaks δ and is
     # halved once.
     assert [_natural_step_against_closed_form(every) for every in (1, 3, 16)] == [0, 0, 1]
+    # An entropy bonus (OpenAI Baselines' entcoeff) is part of the surrogate, its gradient
+    # and the line search's improvement.
+    assert _natural_step_against_closed_form(1, entropy_coef=0.5) == 0
 
 
 def test_trpo_refuses_a_fisher_subsample_larger_than_its_batch():
@@ -601,6 +607,8 @@ def test_trpo_refuses_a_fisher_subsample_larger_than_its_batch():
         agents.make_config("trpo", num_envs=4, rollout_length=16, fisher_subsample=65)
     with pytest.raises(ConfigError, match="fisher_subsample"):
         agents.make_config("trpo", fisher_subsample=0)
+    with pytest.raises(ConfigError, match="entropy_coef"):
+        agents.make_config("trpo", entropy_coef=-0.1)
 
 
 @pytest.mark.learning

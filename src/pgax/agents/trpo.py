@@ -1,13 +1,15 @@
 """TRPO: a natural-gradient step inside a KL trust region (Schulman et al. 2015, arXiv 1502.05477).
 
-    maximise  L(θ) = E_t[ π_θ(A_t|S_t)/π_old(A_t|S_t) · Â_t ]
+    maximise  L(θ) = E_t[ π_θ(A_t|S_t)/π_old(A_t|S_t) · Â_t ] + c_H · E_t[ H(π_θ(·|S_t)) ]
     subject to  KL̄(θ) = E_t[ KL(π_old(·|S_t) ‖ π_θ(·|S_t)) ] ≤ δ.
 
 With g = ∇L(θ_old) and F the Fisher matrix (the Hessian of KL̄ at θ_old), the step direction
 x ≈ F⁻¹g comes from `cg_iterations` of conjugate gradient on Fisher-vector products
 F v = ∇(∇KL̄ · v) (never forming F), damped by `cg_damping`; the full step is
 √(2δ / xᵀFx) · x, and a backtracking line search halves it until the KL limit holds and the
-surrogate improves (Appendix C).
+surrogate improves (Appendix C). The entropy bonus c_H (`entropy_coef`, 0 by default: the
+paper's surrogate) is OpenAI Baselines' `entcoeff`; it keeps a policy from settling early on
+a game whose first rewards come from one habit.
 
 Cost: ∇KL̄ is linearised once per step, so each Fisher-vector product is one tangent pass
 (not a fresh forward and backward pass); with `fisher_subsample` = k the products use every
@@ -28,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from pgax._checks import check_count, check_step_size
+from pgax._checks import check_count, check_non_negative, check_step_size
 from pgax.agents import terms
 from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields
 from pgax.agents.registry import register
@@ -62,6 +64,8 @@ class TRPOConfig(AgentConfig):
     """λ added to the Fisher matrix: (F + λI)x = g"""
     line_search_steps: int = 10
     """halvings of the step the line search tries"""
+    entropy_coef: float = 0.0
+    """c_H, the weight of the policy's mean entropy in the surrogate the step maximises"""
     fisher_subsample: int = 1
     """Fisher-vector products on every k-th sample of the batch (1: all of it; OpenAI
     Baselines uses 5)"""
@@ -77,6 +81,7 @@ class TRPOConfig(AgentConfig):
         check_step_size("cg_damping", self.cg_damping)
         check_count("line_search_steps", self.line_search_steps)
         check_count("fisher_subsample", self.fisher_subsample)
+        check_non_negative("entropy_coef", self.entropy_coef)
         if self.fisher_subsample > self.num_envs * self.rollout_length:
             raise ConfigError(
                 f"fisher_subsample is {self.fisher_subsample}, more than the "
@@ -133,8 +138,11 @@ def natural_policy_step(agent, params, observations, actions, old_log_probs, old
         return agent.policy_outputs(join_actor(unravel(flat), rest), observations)[0]
 
     def surrogate(flat):
-        ratio = jnp.exp(dist.log_prob(outputs_of(flat), actions) - old_log_probs)
-        return jnp.mean(ratio * advantages)
+        outputs = outputs_of(flat)
+        ratio = jnp.exp(dist.log_prob(outputs, actions) - old_log_probs)
+        bonus = config.entropy_coef * jnp.mean(dist.entropy(outputs)) if config.entropy_coef \
+            else 0.0
+        return jnp.mean(ratio * advantages) + bonus
 
     def mean_kl(flat, observations=observations, old_outputs=old_outputs):
         return jnp.mean(dist.kl(old_outputs, outputs_of(flat, observations)))
