@@ -41,11 +41,9 @@ DOCUMENTED_RETURN = {"Pendulum-v1": -250.0, "MountainCar-v0": -130.0,
                      "MountainCarContinuous-v0": 90.0, "Breakout-MinAtar": 10.0,
                      "MemoryChain": 0.9}
 
-# Too slow for a test on two cores (1M MuJoCo steps, about 10 minutes a case; TRPO's 1.5M
-# Breakout-MinAtar steps, about 5): measured in BENCHMARKS.md instead
-# (benchmarks/results/mujoco_returns.json, presets.json).
-MEASURED_IN_BENCHMARKS = {("HalfCheetah-v5", "ppo"), ("Hopper-v5", "ppo"), ("Walker2d-v5", "ppo"),
-                          ("Breakout-MinAtar", "trpo")}
+# Too slow for a test on two cores (1M MuJoCo steps, about 10 minutes a case): measured in
+# BENCHMARKS.md (benchmarks/results/mujoco_returns.json) instead.
+MEASURED_IN_BENCHMARKS = {("HalfCheetah-v5", "ppo"), ("Hopper-v5", "ppo"), ("Walker2d-v5", "ppo")}
 
 SHIPPED = [(env, algo) for env, algos in presets.environment_presets().items()
            for algo in algos if env in DOCUMENTED_RETURN

@@ -116,18 +116,6 @@ Breakout-MinAtar:
     entropy_coef: 0.044
     gae_lambda: 0.8
     value_coef: 0.75
-  # Found by `pgax tune trpo --env Breakout-MinAtar --steps 500000 --trials 8 --evals 5
-  # --fisher-subsample 5 --num-envs 32 --rollout-length 64` over max_kl (0.01, 0.03), the
-  # critic's learning_rate and gae_lambda (trial 0: 21.1 on its one seed; rounded here): a
-  # wider trust region. The TRPO defaults on the minatar family: 5.6 / 6.0 / 6.0 at 300k steps.
-  trpo:
-    steps: 500000
-    num_envs: 32
-    rollout_length: 64
-    fisher_subsample: 5
-    max_kl: 0.03
-    learning_rate: 1.2e-3
-    gae_lambda: 0.91
 
 MemoryChain:
   # bsuite's memory chain needs memory: a memoryless policy scores 0 in expectation.
