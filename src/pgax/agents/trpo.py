@@ -140,9 +140,10 @@ def natural_policy_step(agent, params, observations, actions, old_log_probs, old
     def surrogate(flat):
         outputs = outputs_of(flat)
         ratio = jnp.exp(dist.log_prob(outputs, actions) - old_log_probs)
-        bonus = config.entropy_coef * jnp.mean(dist.entropy(outputs)) if config.entropy_coef \
-            else 0.0
-        return jnp.mean(ratio * advantages) + bonus
+        objective = jnp.mean(ratio * advantages)
+        if config.entropy_coef:  # a static field: with 0 the entropy is not computed at all
+            objective += config.entropy_coef * jnp.mean(dist.entropy(outputs))
+        return objective
 
     def mean_kl(flat, observations=observations, old_outputs=old_outputs):
         return jnp.mean(dist.kl(old_outputs, outputs_of(flat, observations)))
