@@ -101,10 +101,11 @@ Breakout-MinAtar:
     rollout_length: 64
     minibatches: 8
     learning_rate: 5.0e-3
-  # Found by `pgax tune a2c --env Breakout-MinAtar --steps 1000000 --trials 16 --evals 5
-  # --shared-torso --num-envs 32 --rollout-length 10 --optimizer adam` over learning_rate,
-  # entropy_coef, gae_lambda and value_coef (trial 3: 24.4 on its one seed; rounded here);
-  # a strong entropy bonus and a short λ. The A2C defaults on the minatar family: 1.4 / 1.6 /
+  # Found by two `pgax tune a2c --env Breakout-MinAtar --steps 1000000 --shared-torso
+  # --num-envs 32 --rollout-length 10 --optimizer adam` studies over learning_rate,
+  # entropy_coef, gae_lambda and value_coef (benchmarks/results/tune_a2c_breakout_minatar.json;
+  # the second's trial 3, 24.4 on its one seed, rounded here): a strong entropy bonus and a
+  # short λ. The A2C defaults on the minatar family: 1.4 / 1.6 /
   # 1.6 at 300k steps.
   a2c:
     steps: 1000000
