@@ -746,12 +746,18 @@ def choose_xla_cores(algo: str, options) -> int | None:
 
     One core is the faster choice for small networks one program at a time: a host-runner
     run and a single compiled seed. Several compiled seeds run side by side on one device per
-    core, and a CNN's convolutions are large enough to gain from every core."""
+    core, a single seed that splits its environments over the devices
+    (pgax.runners.devices.data_parallel_split) does too, and a CNN's convolutions are large
+    enough to gain from every core."""
     from pgax import _xla, env_ids, process
+    from pgax.runners.devices import data_parallel_split
 
     if _xla.backend_running():  # pgax.cli.main called from Python: leave JAX as it is
         return None
-    one_program = env_ids.parse(options.env).on_host or seeds_of(options) == 1
+    on_host = env_ids.parse(options.env).on_host
+    one_program = on_host or seeds_of(options) == 1
+    if not on_host and data_parallel_split(options.config, 1, _xla.usable_cores()) > 1:
+        one_program = False
     cores = 1 if options.config.network.torso == "mlp" and one_program else None
     applied = process.configure(cores=cores)
     return applied["cores"] if applied["cores_from"] == "cores" else None

@@ -100,6 +100,10 @@ class AgentConfig:
     # What its Ray actors send (pgax.runners.distributed): "trajectories" to a learner
     # (IMPALA), "gradients" to a parameter server (A3C); None: it has no distributed form.
     DISTRIBUTED: ClassVar[str | None] = None
+    # Whether one run's environments may be split over several devices
+    # (pgax.core.data_parallel): every statistic its update takes of the batch is a mean of
+    # per-sample terms, and nothing adapts to the batch between gradient steps.
+    DATA_PARALLEL: ClassVar[bool] = False
 
     def __post_init__(self):
         if isinstance(self.network, dict):

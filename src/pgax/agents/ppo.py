@@ -55,6 +55,7 @@ class PPOConfig(RecurrentAgentConfig):
     """weight c_H of the entropy bonus"""
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = GAE_SWEEPABLE
+    DATA_PARALLEL: ClassVar[bool] = True
 
     def check(self):
         super().check()

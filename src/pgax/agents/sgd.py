@@ -18,6 +18,8 @@ import jax.numpy as jnp
 import optax
 from jax.flatten_util import ravel_pytree
 
+from pgax.core import data_parallel
+
 
 def optimizer(name: str) -> optax.GradientTransformation:
     """The direction of the step, before the step size: Adam, RMSProp or plain SGD.
@@ -44,7 +46,10 @@ def gradient_step(loss, state, minibatch, config):
     grads, metrics = jax.grad(loss, has_aux=True)(state.params, state, minibatch)
     # The optimiser works on one flat vector: a handful of XLA ops instead of a handful per
     # parameter array, which on a CPU is most of the cost of a small network's step.
-    state, grad_norm = apply_gradient(state, ravel_pytree(grads)[0], config)
+    # With a run split over devices each holds its share of the minibatch, and the mean of
+    # their gradients is the whole minibatch's (pgax.core.data_parallel).
+    flat_grads = data_parallel.mean(ravel_pytree(grads)[0])
+    state, grad_norm = apply_gradient(state, flat_grads, config)
     return state, dict(metrics, grad_norm=grad_norm)
 
 

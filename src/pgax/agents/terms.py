@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from pgax.agents.model import flat
+from pgax.core import data_parallel
 from pgax.core.losses import entropy_loss, policy_gradient_loss, td_value_loss
 from pgax.nets.action_distributions import distribution_for
 
@@ -47,10 +48,12 @@ def samples(agent, outputs, values, minibatch, normalize_advantages: bool,
     old_outputs = (flat(minibatch.policy_outputs, recurrent) if reference_outputs is None
                    else reference_outputs)
     log_probs = distribution_for(agent.action_spec).log_prob(outputs, actions)
-    weights = weights * weights.size / jnp.maximum(jnp.sum(weights), 1.0)
+    # Over the whole minibatch when a run's samples are split over devices (data_parallel).
+    weights = weights * (weights.size * data_parallel.size()) / jnp.maximum(
+        data_parallel.total(jnp.sum(weights)), 1.0)
     if normalize_advantages:
-        mean = jnp.mean(advantages * weights)
-        std = jnp.sqrt(jnp.mean(weights * (advantages - mean) ** 2))
+        mean = data_parallel.mean(jnp.mean(advantages * weights))
+        std = jnp.sqrt(data_parallel.mean(jnp.mean(weights * (advantages - mean) ** 2)))
         advantages = (advantages - mean) / (std + 1e-8)
     log_ratio = log_probs - old_log_probs
     return Samples(outputs, values, actions, old_log_probs, old_values, old_outputs, advantages,

@@ -12,6 +12,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from pgax.core import data_parallel
+
 
 class RunningMeanStd(NamedTuple):
     mean: jax.Array
@@ -33,9 +35,14 @@ def update_running_mean_std(stats: RunningMeanStd, batch) -> RunningMeanStd:
         M2 = var_A n_A + var_B n_B + δ² n_A n_B / n,  var = M2 / n.
     """
     batch = jnp.asarray(batch, jnp.float32).reshape((-1, *stats.mean.shape))
-    batch_count = batch.shape[0]
-    batch_mean = jnp.mean(batch, axis=0)
-    batch_var = jnp.var(batch, axis=0)
+    if data_parallel.active():  # the batch is this device's block: take the whole one's moments
+        batch_count = batch.shape[0] * data_parallel.size()
+        batch_mean = data_parallel.mean(jnp.mean(batch, axis=0))
+        batch_var = data_parallel.mean(jnp.mean((batch - batch_mean) ** 2, axis=0))
+    else:
+        batch_count = batch.shape[0]
+        batch_mean = jnp.mean(batch, axis=0)
+        batch_var = jnp.var(batch, axis=0)
     delta = batch_mean - stats.mean
     total = stats.count + batch_count
     mean = stats.mean + delta * batch_count / total

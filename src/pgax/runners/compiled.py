@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pgax.agents.base import ActorCriticAgent, AgentState, Batch
+from pgax.core import data_parallel
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
 from pgax.nets.action_distributions import distribution_for
 from pgax.runners import devices, programs
@@ -67,6 +68,19 @@ def environment_fault(batch: Batch) -> jax.Array:
     faults = jnp.stack([~finite(batch.next_observations) & fed,
                         ~jnp.isfinite(batch.rewards) & fed], axis=-1).reshape(-1)
     return jnp.where(jnp.any(faults), jnp.argmax(faults), -1).astype(jnp.int32)
+
+
+def first_fault_over_devices(fault, envs_per_device: int):
+    """The `environment_fault` code of a run whose environments are split over devices, each
+    holding `envs_per_device` of them in order: the earliest fault of any device, numbered
+    among all the run's environments."""
+    devices = data_parallel.size()
+    t, env = jnp.divmod(fault // 2, envs_per_device)
+    env = data_parallel.index() * envs_per_device + env
+    code = 2 * (t * envs_per_device * devices + env) + fault % 2
+    never = jnp.iinfo(jnp.int32).max
+    first = data_parallel.minimum(jnp.where(fault >= 0, code, never))
+    return jnp.where(first == never, -1, first).astype(jnp.int32)
 
 
 def describe_environment_fault(code: int, iteration: int, rollout_length: int, envs: int,
@@ -110,6 +124,7 @@ class CompiledRunner:
     def init(self, key, total_iterations: int, hyper: dict | None = None) -> RunnerState:
         agent_key, reset_key, key = jax.random.split(key, 3)
         agent_state = self.agent.init(agent_key, total_iterations, hyper)
+        reset_key = data_parallel.own_key(reset_key)  # the same parameters, its own envs
         raw, env_state = self._reset(jax.random.split(reset_key, self.config.num_envs))
         if self.config.normalize_observations:
             agent_state = agent_state._replace(
@@ -125,6 +140,9 @@ class CompiledRunner:
         config, env, params = self.config, self.env, self.env_params
         steps, envs = config.rollout_length, config.num_envs
         key, noise_key, step_key, reset_key = jax.random.split(state.key, 4)
+        # The key itself is the same on every device sharing the run; what it draws is not.
+        noise_key, step_key, reset_key = map(data_parallel.own_key,
+                                             (noise_key, step_key, reset_key))
         noise = self.agent.action_noise(noise_key, (steps, envs))
         step_keys = jax.random.split(step_key, steps * envs).reshape(steps, envs, -1)
         reset_raw, reset_states = jax.vmap(self._reset)(
@@ -194,11 +212,16 @@ class CompiledRunner:
     def iteration(self, state: RunnerState, unroll: bool = False):
         """One rollout and one agent update; returns (state, metrics). `unroll` writes the
         update's epochs and minibatches out (ActorCriticAgent.update)."""
-        state, batch, (return_sum, episodes, length_sum) = self.rollout(state)
+        state, batch, tally = self.rollout(state)
         key, update_key = jax.random.split(state.key)
-        agent_state, metrics = self.agent.update(state.agent, batch, update_key, unroll=unroll)
-        metrics = dict(metrics, **episode_metrics(return_sum, episodes, length_sum, jnp),
-                       environment_fault=environment_fault(batch))
+        agent_state, metrics = self.agent.update(state.agent, batch,
+                                                 data_parallel.own_key(update_key), unroll=unroll)
+        fault = environment_fault(batch)
+        if data_parallel.active():  # every device reports the whole run
+            metrics = data_parallel.mean(metrics)
+            tally = data_parallel.total(tally)
+            fault = first_fault_over_devices(fault, self.config.num_envs)
+        metrics = dict(metrics, **episode_metrics(*tally, jnp), environment_fault=fault)
         return state._replace(agent=agent_state, key=key), metrics
 
     def run(self, state: RunnerState, iterations: int):
@@ -247,6 +270,20 @@ class CompiledRunner:
             init = (*init, jnp.zeros(episodes, jnp.int32))
         final = jax.lax.while_loop(cond, body, init)
         return (final[3], final[6]) if lengths else final[3]
+
+
+def _map_environment_axis(per_environment, shared, state: RunnerState) -> RunnerState:
+    """`state` with `per_environment` applied to every leaf indexed by environment and
+    `shared` to the rest (the agent and the key, which every device of a split run holds)."""
+    def each(tree):
+        return jax.tree.map(per_environment, tree)
+
+    return state._replace(
+        agent=jax.tree.map(shared, state.agent), key=shared(state.key),
+        env_state=each(state.env_state), observations=each(state.observations),
+        episode_return=each(state.episode_return), episode_length=each(state.episode_length),
+        discounted_return=each(state.discounted_return), carry=each(state.carry),
+        starts=None if state.starts is None else each(state.starts))
 
 
 def check_fits(params, template, name: str) -> None:
@@ -331,6 +368,18 @@ class CompiledTraining:
         hyper = {name: jnp.repeat(jnp.asarray(values, jnp.float32), seeds)
                  for name, values in sweep.items()}
         iterations = schedule.iterations
+        # A single run may be split over the devices, each stepping its share of the
+        # environments with the same parameters (pgax.core.data_parallel); its lanes are then
+        # those shares, and lane 0 reports for the run.
+        self.split = split = devices.data_parallel_split(runner.config, points * seeds)
+        if split > 1:
+            local_config = dataclasses.replace(runner.config,
+                                               num_envs=runner.config.num_envs // split)
+            runner = dataclasses.replace(
+                runner, agent=dataclasses.replace(runner.agent, config=local_config))
+            # The same key in every lane: the same parameters; runner.init folds each
+            # device's index into its environments' keys.
+            keys, hyper = jax.tree.map(lambda x: jnp.repeat(x, split, axis=0), (keys, hyper))
 
         def init(keys, hyper):
             # lax.map, not vmap: a vmapped orthogonal initialiser becomes a batched LAPACK
@@ -348,18 +397,23 @@ class CompiledTraining:
         def train_iteration(state):
             return runner.iteration(state, unroll=True)
 
-        self.runs = runs = keys.shape[0]
+        self.runs = runs = points * seeds
         # Runs that do not divide over the devices are padded with copies of the last run
         # (its results dropped), so that every core works: 3 CartPole PPO seeds on 2 cores
         # ran at 162k steps/s on one device, 4 at 404k on two.
-        self.lanes = lanes = devices.lanes(runs)
+        self.lanes = lanes = split if split > 1 else devices.lanes(runs)
         eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), runs)
         keys, hyper, eval_keys = jax.tree.map(lambda x: devices.pad_runs(x, lanes),
                                               (keys, hyper, eval_keys))
         self.sharding = sharding = devices.run_sharding(lanes)
 
         def over_runs(fn, inputs: int):
+            if split > 1:
+                fn = data_parallel.traced_over(fn, "runs")
             return devices.over_device_runs(fn, lanes, sharding, inputs)
+
+        if split > 1:  # each device initialises its own share, knowing its index
+            init = over_runs(lambda key, hyper: runner.init(key, iterations, hyper), 2)
 
         # Everything the compiled programs depend on; inputs (keys, swept values, the
         # parameters given) are arguments, so they may differ between runs that share them.
@@ -367,7 +421,7 @@ class CompiledTraining:
             "compiled", runner.agent, runner.env, runner.env_params, env_name,
             schedule.chunk, iterations, eval_episodes, greedy_eval, lanes,
             None if sharding is None else [d.id for d in sharding.mesh.devices.flat],
-            sorted(hyper), reference_params is not None)
+            sorted(hyper), reference_params is not None, split)
         known = programs.lookup(self.program_key)
         if sharding is not None:
             keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
@@ -493,9 +547,18 @@ class CompiledTraining:
                 config.num_envs, run, self.runs))
 
     def _real_runs(self):
+        """The state of the real runs on the host; a run split over devices (`split` lanes)
+        as one run, its lanes' environments joined in order."""
         # To the host first: slicing the sharded device arrays compiled and ran a gather per
         # leaf, ~0.5 s of a 5 s CartPole run.
-        return jax.tree.map(lambda x: np.asarray(x)[:self.runs], self.state)
+        state = jax.tree.map(np.asarray, self.state)
+        if self.split == 1:
+            return jax.tree.map(lambda x: x[:self.runs], state)
+
+        def join(x):  # [split, envs / split, ...] → [1, envs, ...]
+            return x.reshape((1, -1, *x.shape[2:]))
+
+        return _map_environment_axis(join, lambda x: x[:1], state)
 
     def state_arrays(self) -> dict:
         return {"state": self._real_runs()}
@@ -504,8 +567,17 @@ class CompiledTraining:
         return {}
 
     def load_state(self, arrays: dict, meta: dict, first_chunk: int) -> None:
-        state = jax.tree.map(lambda x: devices.pad_runs(jnp.asarray(x), self.lanes),
-                             arrays["state"])
+        state = jax.tree.map(jnp.asarray, arrays["state"])
+        if self.split == 1:
+            state = jax.tree.map(lambda x: devices.pad_runs(x, self.lanes), state)
+        else:
+            split = self.split
+
+            def share(x):  # [1, envs, ...] → [split, envs / split, ...]
+                return x.reshape((split, -1, *x.shape[2:]))
+
+            state = _map_environment_axis(
+                share, lambda x: jnp.broadcast_to(x, (split, *x.shape[1:])), state)
         if self.sharding is not None:
             state = jax.device_put(state, self.sharding)
         self.state = state

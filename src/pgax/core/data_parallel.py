@@ -1,0 +1,80 @@
+"""One run's environments split over several devices: the statistics that must then be
+taken over all of them.
+
+    with data_parallel.axis("runs"):        # while the per-device program is traced
+        g = data_parallel.mean(local_g)      # pmean over the devices, else local_g itself
+
+Every device holds the same parameters and optimiser state and steps its own block of the
+run's environments. The gradient of a loss that is a mean over samples is the mean of the
+devices' gradients when they hold equally many samples, so averaging it (and the batch
+moments that normalise advantages, observations and rewards) keeps the devices' parameters
+equal and the update that of the whole batch: synchronous data parallelism as in
+Goyal et al. 2017 (arXiv 1706.02677) or A2C's many simulators (Mnih et al. 2016). What is
+not reproduced bit for bit is the minibatch split: each device shuffles its own samples, so a
+minibatch is a uniform subset of every device's block rather than of the whole batch.
+
+Outside `axis` every function here is the identity, so single-device programs are unchanged.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import jax
+import jax.numpy as jnp
+
+_AXIS: list[str] = []  # the data axis of the program being traced, if any
+
+
+@contextlib.contextmanager
+def axis(name: str):
+    """Trace the enclosed code as one device's share of a run split over mapped axis `name`."""
+    _AXIS.append(name)
+    try:
+        yield
+    finally:
+        _AXIS.pop()
+
+
+def traced_over(fn, name: str):
+    """`fn` traced as one device's share of a run split over mapped axis `name`."""
+    def share(*arguments):
+        with axis(name):
+            return fn(*arguments)
+
+    return share
+
+
+def active() -> bool:
+    return bool(_AXIS)
+
+
+def mean(x):
+    """x averaged over the devices of the run (every leaf of a pytree)."""
+    return jax.tree.map(lambda v: jax.lax.pmean(v, _AXIS[-1]), x) if _AXIS else x
+
+
+def total(x):
+    """x summed over the devices of the run."""
+    return jax.tree.map(lambda v: jax.lax.psum(v, _AXIS[-1]), x) if _AXIS else x
+
+
+def minimum(x):
+    """x's least value over the devices of the run."""
+    return jax.tree.map(lambda v: jax.lax.pmin(v, _AXIS[-1]), x) if _AXIS else x
+
+
+def own_key(key):
+    """A key of this device's own: `key` folded with its index (`key` itself outside
+    `axis`), so devices that share a key draw different environments and noise from it."""
+    return jax.random.fold_in(key, index()) if _AXIS else key
+
+
+def size() -> int:
+    """How many devices share the run (1 outside `axis`)."""
+    return jax.lax.axis_size(_AXIS[-1]) if _AXIS else 1
+
+
+def index():
+    """This device's position among them (0 outside `axis`)."""
+    return jax.lax.axis_index(_AXIS[-1]) if _AXIS else jnp.zeros((), jnp.int32)
