@@ -231,6 +231,9 @@ class Minibatch(NamedTuple):
     rewards: jax.Array | None = None  # targets of the auxiliary heads, and the residual's
     next_observations: jax.Array | None = None
     discounts: jax.Array | None = None  # γ_t = γ(1 − terminated_t), for critic_loss='residual'
+    # (Σw, Σw·Â, Σw·Â²) over the whole minibatch when its samples are split over devices
+    # (pgax.core.data_parallel), summed for all of an update's minibatches at once
+    sums: jax.Array | None = None
 
 
 class Batch(NamedTuple):

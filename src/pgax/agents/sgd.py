@@ -95,16 +95,32 @@ def flat_epochs(step, state, whole, key, config, unroll: bool = False):
     minibatches, epochs = config.minibatches, config.epochs
     size = whole.advantages.shape[0]
 
-    def epoch(state, order):
+    def epoch(state, xs):
+        order, sums = xs
         shuffled = jax.tree.map(
             lambda x: x[order].reshape((minibatches, -1, *x.shape[1:])), whole)
+        if sums is not None:
+            shuffled = shuffled._replace(sums=sums)
         return jax.lax.scan(step, state, shuffled, unroll=unroll)
 
     if minibatches > 1:
         orders = epoch_orders(key, epochs, size)
     else:
         orders = jnp.broadcast_to(jnp.arange(size), (epochs, size))
-    return jax.lax.scan(epoch, state, orders, unroll=unroll)
+    return jax.lax.scan(epoch, state, (orders, minibatch_sums(whole, orders, minibatches)),
+                        unroll=unroll)
+
+
+def minibatch_sums(whole, orders, minibatches: int):
+    """[epochs, minibatches, 3]: (Σw, Σw·Â, Σw·Â²) of every minibatch over all the devices
+    a run is split over, or None when it is not (pgax.core.data_parallel). Advantages and
+    weights are fixed through an update, so one exchange serves all its gradient steps."""
+    if not data_parallel.active():
+        return None
+    shape = (*orders.shape[:1], minibatches, -1)
+    w, a = whole.weights[orders].reshape(shape), whole.advantages[orders].reshape(shape)
+    return data_parallel.total(jnp.stack([jnp.sum(w, -1), jnp.sum(w * a, -1),
+                                          jnp.sum(w * a**2, -1)], axis=-1))
 
 
 def sequence_epochs(step, state, whole, carries, key, config, unroll: bool = False):

@@ -48,17 +48,38 @@ def samples(agent, outputs, values, minibatch, normalize_advantages: bool,
     old_outputs = (flat(minibatch.policy_outputs, recurrent) if reference_outputs is None
                    else reference_outputs)
     log_probs = distribution_for(agent.action_spec).log_prob(outputs, actions)
-    # Over the whole minibatch when a run's samples are split over devices (data_parallel).
-    weights = weights * (weights.size * data_parallel.size()) / jnp.maximum(
-        data_parallel.total(jnp.sum(weights)), 1.0)
-    if normalize_advantages:
-        mean = data_parallel.mean(jnp.mean(advantages * weights))
-        std = jnp.sqrt(data_parallel.mean(jnp.mean(weights * (advantages - mean) ** 2)))
-        advantages = (advantages - mean) / (std + 1e-8)
+    if data_parallel.active():
+        weights, advantages = whole_minibatch_weights_and_advantages(
+            weights, advantages, normalize_advantages, minibatch.sums)
+    else:
+        weights = weights * weights.size / jnp.maximum(jnp.sum(weights), 1.0)
+        if normalize_advantages:
+            mean = jnp.mean(advantages * weights)
+            std = jnp.sqrt(jnp.mean(weights * (advantages - mean) ** 2))
+            advantages = (advantages - mean) / (std + 1e-8)
     log_ratio = log_probs - old_log_probs
     return Samples(outputs, values, actions, old_log_probs, old_values, old_outputs, advantages,
                    targets, weights, log_probs, log_ratio, jnp.exp(log_ratio),
                    agent.config.critic_loss == "residual")
+
+
+def whole_minibatch_weights_and_advantages(weights, advantages, normalize_advantages: bool,
+                                           sums=None):
+    """`samples`' weights w·N/Σw and standardised advantages (Â − mean)/(std + 1e-8) of a
+    minibatch split over devices (pgax.core.data_parallel), with N, Σw, the weighted mean
+    and variance those of the whole minibatch, from the sums (Σw, Σw·Â, Σw·Â²) over the
+    devices: given (sgd.minibatch_sums), else exchanged here."""
+    count = weights.size * data_parallel.size()
+    if sums is None:
+        sums = data_parallel.total(jnp.stack([jnp.sum(weights), jnp.sum(weights * advantages),
+                                              jnp.sum(weights * advantages**2)]))
+    scale = count / jnp.maximum(sums[0], 1.0)
+    weights = weights * scale
+    if normalize_advantages:
+        mean = sums[1] * scale / count
+        variance = jnp.maximum(sums[2] * scale / count - mean**2, 0.0)
+        advantages = (advantages - mean) / (jnp.sqrt(variance) + 1e-8)
+    return weights, advantages
 
 
 def value_loss(s: Samples, clip_eps: float | None = None):

@@ -22,6 +22,7 @@ import contextlib
 
 import jax
 import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
 
 _AXIS: list[str] = []  # the data axis of the program being traced, if any
 
@@ -49,14 +50,24 @@ def active() -> bool:
     return bool(_AXIS)
 
 
+def _in_one_exchange(collective, x):
+    # Every exchange is a rendezvous of the devices' threads: one PPO seed on 2 CPU devices
+    # took 2.96 s with a pmean per statistic and 2.2-2.3 s with them packed into one.
+    leaves, tree = jax.tree.flatten(x)
+    if len(leaves) == 1:
+        return jax.tree.unflatten(tree, [collective(leaves[0], _AXIS[-1])])
+    flat, unravel = ravel_pytree(leaves)
+    return jax.tree.unflatten(tree, unravel(collective(flat, _AXIS[-1])))
+
+
 def mean(x):
-    """x averaged over the devices of the run (every leaf of a pytree)."""
-    return jax.tree.map(lambda v: jax.lax.pmean(v, _AXIS[-1]), x) if _AXIS else x
+    """x averaged over the devices of the run (every leaf of a pytree, in one exchange)."""
+    return _in_one_exchange(jax.lax.pmean, x) if _AXIS else x
 
 
 def total(x):
-    """x summed over the devices of the run."""
-    return jax.tree.map(lambda v: jax.lax.psum(v, _AXIS[-1]), x) if _AXIS else x
+    """x summed over the devices of the run (in one exchange)."""
+    return _in_one_exchange(jax.lax.psum, x) if _AXIS else x
 
 
 def minimum(x):

@@ -37,8 +37,9 @@ def update_running_mean_std(stats: RunningMeanStd, batch) -> RunningMeanStd:
     batch = jnp.asarray(batch, jnp.float32).reshape((-1, *stats.mean.shape))
     if data_parallel.active():  # the batch is this device's block: take the whole one's moments
         batch_count = batch.shape[0] * data_parallel.size()
-        batch_mean = data_parallel.mean(jnp.mean(batch, axis=0))
-        batch_var = data_parallel.mean(jnp.mean((batch - batch_mean) ** 2, axis=0))
+        batch_mean, mean_square = data_parallel.mean((jnp.mean(batch, axis=0),
+                                                      jnp.mean(batch**2, axis=0)))
+        batch_var = jnp.maximum(mean_square - batch_mean**2, 0.0)
     else:
         batch_count = batch.shape[0]
         batch_mean = jnp.mean(batch, axis=0)
