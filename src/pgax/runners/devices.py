@@ -31,8 +31,8 @@ def data_parallel_split(config, runs: int, devices: int | None = None) -> int:
     A run of an algorithm whose update allows it (`DATA_PARALLEL`: PPO), with an MLP torso and
     no recurrent core, is split over the most devices that divide its environments into
     blocks whose samples divide into its minibatches. One CartPole PPO seed (16 envs × 128
-    steps, 4 × 4 minibatches) trained 500k steps in 1.7–2.0 s on 2 CPU devices against
-    2.5 s on one core. PGAX_DATA_PARALLEL=0 keeps every run on one device."""
+    steps, 4 × 4 minibatches), 500k steps: a second call of 2.13 s split over 2 CPU devices,
+    2.78 s unsplit (BENCHMARKS.md). PGAX_DATA_PARALLEL=0 keeps every run on one device."""
     if (runs != 1 or os.environ.get("PGAX_DATA_PARALLEL", "").strip() == "0"
             or not type(config).DATA_PARALLEL or config.network.recurrent
             or config.network.torso != "mlp"):
