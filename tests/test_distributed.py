@@ -7,18 +7,28 @@ are skipped with that reason, never run on the interface address.
 """
 
 import json
+import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import textwrap
+from pathlib import Path
 
 import pytest
 
 pytest.importorskip("ray")
 
 
+# One compilation cache for every run here, learners and actors alike: each starts new
+# processes that would otherwise compile the same CartPole programs again, on two cores
+# shared with the other test worker.
+CACHE = str(Path(tempfile.gettempdir()) / f"pgax-test-ray-xla-{os.getuid()}")
+
+
 def _loopback_only(script: str, timeout: float = 600):
-    """Run `script` with this Python in a network namespace that has only loopback."""
+    """Run `script` with this Python in a network namespace that has only loopback; the
+    script sees CACHE."""
     if shutil.which("unshare") is None:
         pytest.skip("no network namespace: util-linux's unshare is missing, and Ray must only "
                     "use 127.0.0.1")
@@ -28,7 +38,7 @@ def _loopback_only(script: str, timeout: float = 600):
                     "Ray must only use 127.0.0.1")
     command = ["unshare", "-n", "sh", "-c",
                'ip link set lo up 2>/dev/null || ifconfig lo up; exec "$@"', "loopback-only",
-               sys.executable, "-c", textwrap.dedent(script)]
+               sys.executable, "-c", f"CACHE = {CACHE!r}\n" + textwrap.dedent(script)]
     done = subprocess.run(command, capture_output=True, text=True, timeout=timeout)
     assert done.returncode == 0, done.stderr[-3000:]
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -40,7 +50,7 @@ def test_impala_actors_on_ray_learn_cartpole_and_log_their_lag(tmp_path):
         import json
         import numpy as np
         import pgax
-        pgax.configure_process(compilation_cache=False)
+        pgax.configure_process(compilation_cache={str(tmp_path / "xla")!r})
         run = pgax.train("impala", "CartPole-v1", 150_000, actors=2, evals=3, progress=False,
                          checkpoint={str(tmp_path)!r})
         run.save({str(tmp_path)!r})
@@ -58,6 +68,9 @@ def test_impala_actors_on_ray_learn_cartpole_and_log_their_lag(tmp_path):
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["runner"] == "distributed"
     assert (tmp_path / "checkpoint.safetensors").is_file()
+    # The actors compiled their rollout into the learner's compilation cache (only they roll
+    # out), so actors started later load it.
+    assert list((tmp_path / "xla").glob("jit_rollout-*"))
 
 
 @pytest.mark.learning
@@ -66,7 +79,7 @@ def test_an_actor_killed_mid_run_is_restarted_and_the_run_finishes_and_learns():
         import json, os, signal
         import pgax
         from pgax.training import Callback
-        pgax.configure_process(compilation_cache=False)
+        pgax.configure_process(compilation_cache=CACHE)
 
         class KillAnActor(Callback):
             pids = []
@@ -111,7 +124,7 @@ def test_a3c_workers_on_ray_learn_cartpole_and_log_their_gradients_staleness():
         import json
         import numpy as np
         import pgax
-        pgax.configure_process(compilation_cache=False)
+        pgax.configure_process(compilation_cache=CACHE)
         run = pgax.train("a3c", "CartPole-v1", 300_000, actors=2, evals=3, progress=False)
         print(json.dumps({"returns": run.eval_returns[:, 0].mean(axis=-1).tolist(),
                           "staleness": float(np.mean(run.metrics["gradient_staleness"])),
@@ -129,7 +142,7 @@ def test_impala_with_gymnasium_actors_learns_cartpole():
     found = _loopback_only("""
         import json
         import pgax
-        pgax.configure_process(compilation_cache=False)
+        pgax.configure_process(compilation_cache=CACHE)
         run = pgax.train("impala", "gymnasium:CartPole-v1", 150_000, actors=2, evals=3,
                          progress=False)
         print(json.dumps({"returns": run.eval_return_per_seed, "runner": run.runner}))
@@ -144,7 +157,7 @@ def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path, algo, p
         import json
         import pgax
         from pgax.training import Callback
-        pgax.configure_process(compilation_cache=False)
+        pgax.configure_process(compilation_cache=CACHE)
 
         class Crash(Callback):  # the learner dies after its first checkpoint
             def on_evaluation(self, event):

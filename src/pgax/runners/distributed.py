@@ -107,10 +107,23 @@ def experience_source(env, config, seed: int):
     return (HostSource if on_host else CompiledSource)(env, config, seed)
 
 
+def configure_actor_process(compilation_cache) -> None:
+    """pgax's process settings in an actor's own process, before it compiles anything:
+    XLA's flags and the learner's choice of compilation cache (a directory, True for this
+    machine's default, or False), so that actors started again, or by a later run of the
+    same configuration, load their programs instead of compiling them."""
+    from pgax import process
+
+    with warnings.catch_warnings():  # a reused worker process may have started JAX already
+        warnings.simplefilter("ignore", RuntimeWarning)
+        process.configure(compilation_cache=compilation_cache)
+
+
 class RolloutActor:
     """IMPALA's actor: trajectories of the behaviour policy, with their log-probabilities."""
 
-    def __init__(self, env, config, seed: int):
+    def __init__(self, env, config, seed: int, compilation_cache=False):
+        configure_actor_process(compilation_cache)
         self.source = experience_source(env, config, seed)
 
     def work(self, params, version: int):
@@ -131,8 +144,8 @@ class RolloutActor:
 class GradientWorker(RolloutActor):
     """A3C's worker: the gradient of its rollout's loss at its copy of the parameters."""
 
-    def __init__(self, env, config, seed: int):
-        super().__init__(env, config, seed)
+    def __init__(self, env, config, seed: int, compilation_cache=False):
+        super().__init__(env, config, seed, compilation_cache)
         self._gradient = jax.jit(self.source.agent.gradient)
 
     def work(self, params, version: int):
@@ -186,7 +199,11 @@ class DistributedTraining:
             cpus_per_actor = 1.0 if address else min(1.0, max(cores - 1, 1) / actors)
             worker = GradientWorker if self.sends == "gradients" else RolloutActor
             remote = ray.remote(num_cpus=cpus_per_actor, max_restarts=-1)(worker)
-            self.actors = [remote.remote(env, config, seed * 1_000 + 1 + index)
+            # The learner's compilation cache: its directory on this machine, each
+            # machine's own default on a cluster, none if the learner has none.
+            cache = jax.config.jax_compilation_cache_dir
+            cache = False if cache is None else (True if address else cache)
+            self.actors = [remote.remote(env, config, seed * 1_000 + 1 + index, cache)
                            for index in range(actors)]
         except BaseException:
             self.close()
