@@ -1,6 +1,6 @@
 """One PPO seed split over the CPU's devices against the same seed unsplit: learning, not speed.
 
-    python benchmarks/data_parallel.py [--seeds 12] [--json benchmarks/results/data_parallel_learning.json]
+    python benchmarks/data_parallel.py [--seeds 12] [--json FILE]
 
 A split run (pgax.core.data_parallel) draws other random numbers than an unsplit one, and
 each device shuffles its own samples into minibatches, so single runs differ; what must not
@@ -43,7 +43,8 @@ print(json.dumps({"steps": run.eval_steps.tolist(), "curves": curves}))
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=12)
-    parser.add_argument("--json", default=str(HERE / "results" / "data_parallel_learning.json"))
+    parser.add_argument("--json", default=str(HERE / "results" / "data_parallel_learning.json"),
+                        help="where to write (default results/data_parallel_learning.json)")
     args = parser.parse_args()
     results = {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
                "machine": f"{platform.machine()}, {os.cpu_count()} cores",
