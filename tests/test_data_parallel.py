@@ -103,21 +103,31 @@ def test_which_runs_are_split():
 
     ppo = agent("ppo", num_envs=16, rollout_length=128, minibatches=4)
     assert devices.data_parallel_split(ppo, 1, devices=2) == 2
-    assert devices.data_parallel_split(ppo, 1, devices=4) == 4
+    assert devices.data_parallel_split(ppo, 1, devices=4) == 2  # 4 × 128 / 4 is too few
+    wide = agent("ppo", num_envs=32, rollout_length=128, minibatches=4)
+    assert devices.data_parallel_split(wide, 1, devices=4) == 4
+    assert devices.data_parallel_split(agent("ppo"), 1, devices=2) == 1  # 8 envs: too few
     assert devices.data_parallel_split(ppo, 2, devices=2) == 1  # several runs: one per device
     assert devices.data_parallel_split(ppo, 1, devices=1) == 1
     odd = agent("ppo", num_envs=3, rollout_length=128, minibatches=4)
     assert devices.data_parallel_split(odd, 1, devices=2) == 1  # 3 envs do not halve
-    # 2 envs × 2 steps per device cannot make 8 minibatches; on 2 devices, 4 × 2 can.
-    small = agent("ppo", num_envs=8, rollout_length=2, minibatches=8)
-    assert devices.data_parallel_split(small, 1, devices=4) == 2
-    assert devices.data_parallel_split(agent("a2c"), 1, devices=2) == 1  # not declared
-    recurrent = agent("ppo", network={"core": "gru"})
+    # 2 × 1026 samples make 4 minibatches, but one device's 1026 do not; its 1024 would.
+    uneven = agent("ppo", num_envs=2, rollout_length=1026, minibatches=4)
+    assert devices.data_parallel_split(uneven, 1, devices=2) == 1
+    assert devices.data_parallel_split(agent("ppo", num_envs=2, rollout_length=1024,
+                                             minibatches=4), 1, devices=2) == 2
+    even = agent("ppo", num_envs=8, rollout_length=1024, minibatches=8)
+    assert devices.data_parallel_split(even, 1, devices=4) == 4
+    assert devices.data_parallel_split(agent("ppo", num_envs=12, rollout_length=256,
+                                             minibatches=4), 1, devices=4) == 3
+    assert devices.data_parallel_split(agent("a2c", num_envs=16, rollout_length=128), 1,
+                                       devices=2) == 1  # not declared
+    recurrent = agent("ppo", num_envs=16, network={"core": "gru"})
     assert devices.data_parallel_split(recurrent, 1, devices=2) == 1
 
 
 def test_the_env_variable_keeps_a_run_on_one_device(monkeypatch):
-    config = pgax.agents.make_config("ppo")
+    config = pgax.agents.make_config("ppo", num_envs=16)
     assert devices.data_parallel_split(config, 1, devices=2) == 2
     monkeypatch.setenv("PGAX_DATA_PARALLEL", "0")
     assert devices.data_parallel_split(config, 1, devices=2) == 1
@@ -132,7 +142,7 @@ class _LaneParameters(pgax.training.Callback):
         self.lanes.append((runner.split, jax.tree.map(np.asarray, runner.state.agent.params)))
 
 
-SPLIT = dict(seeds=1, evals=2, eval_episodes=4, progress=False, num_envs=8, rollout_length=32,
+SPLIT = dict(seeds=1, evals=2, eval_episodes=4, progress=False, num_envs=8, rollout_length=256,
              minibatches=4)
 
 

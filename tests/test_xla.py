@@ -95,23 +95,24 @@ print(json.dumps([first, again, quiet, len(jax.devices()), len(caught),
 
 
 @needs_affinity
-@pytest.mark.parametrize("algo,env,seeds,chosen", [
-    ("ppo", "HalfCheetah-v5", 3, 1),      # host runner: seeds one after another
-    ("a2c", "CartPole-v1", 1, 1),         # one compiled program
-    ("ppo", "CartPole-v1", 1, None),      # one seed's environments split over the devices
-    ("ppo", "CartPole-v1", 3, None),      # vmapped seeds over one device per core
-    ("ppo", "Breakout-MinAtar", 1, None),  # the preset's CNN gains from every core
-    ("ppo", "ALE/Pong-v5", 1, None),      # the Nature CNN, on the host
+@pytest.mark.parametrize("algo,env,seeds,extra,chosen", [
+    ("ppo", "HalfCheetah-v5", 3, [], 1),    # host runner: seeds one after another
+    ("ppo", "CartPole-v1", 1, [], 1),       # one compiled program, too small to split
+    ("a2c", "CartPole-v1", 1, ["--num-envs", "16", "--rollout-length", "128"], 1),
+    ("ppo", "CartPole-v1", 1, ["--num-envs", "16"], None),  # split over the devices
+    ("ppo", "CartPole-v1", 3, [], None),    # vmapped seeds over one device per core
+    ("ppo", "Breakout-MinAtar", 1, [], None),  # the preset's CNN gains from every core
+    ("ppo", "ALE/Pong-v5", 1, [], None),    # the Nature CNN, on the host
 ])
-def test_the_cli_starts_xla_on_one_core_unless_seeds_run_side_by_side(algo, env, seeds,
+def test_the_cli_starts_xla_on_one_core_unless_seeds_run_side_by_side(algo, env, seeds, extra,
                                                                       chosen):
-    if chosen is None and env == "CartPole-v1" and seeds == 1 and len(
-            os.sched_getaffinity(0)) < 2:
+    if extra == ["--num-envs", "16"] and len(os.sched_getaffinity(0)) < 2:
         pytest.skip("one core: nothing to split over")
+    arguments = [algo, "--env", env, "--seeds", str(seeds), *extra]
     found = run_python(f"""
 import json, os
 from pgax.cli import choose_xla_cores, parse_train
-chosen = choose_xla_cores(*parse_train([{algo!r}, "--env", {env!r}, "--seeds", "{seeds}"]))
+chosen = choose_xla_cores(*parse_train({arguments!r}))
 import jax
 print(json.dumps([chosen, len(jax.devices()), len(os.sched_getaffinity(0))]))
 """)

@@ -30,9 +30,10 @@ def data_parallel_split(config, runs: int, devices: int | None = None) -> int:
 
     A run of an algorithm whose update allows it (`DATA_PARALLEL`: PPO), with an MLP torso and
     no recurrent core, is split over the most devices that divide its environments into
-    blocks whose samples divide into its minibatches. One CartPole PPO seed (16 envs × 128
-    steps, 4 × 4 minibatches), 500k steps: a second call of 2.13 s split over 2 CPU devices,
-    2.78 s unsplit (BENCHMARKS.md). PGAX_DATA_PARALLEL=0 keeps every run on one device."""
+    blocks whose samples divide into its minibatches of at least MIN_SPLIT_MINIBATCH each.
+    One CartPole PPO seed (16 envs × 128 steps, 4 × 4 minibatches), 500k steps: a second call
+    of 2.13 s split over 2 CPU devices, 2.78 s unsplit (BENCHMARKS.md).
+    PGAX_DATA_PARALLEL=0 keeps every run on one device."""
     if (runs != 1 or os.environ.get("PGAX_DATA_PARALLEL", "").strip() == "0"
             or not type(config).DATA_PARALLEL or config.network.recurrent
             or config.network.torso != "mlp"):
@@ -40,9 +41,17 @@ def data_parallel_split(config, runs: int, devices: int | None = None) -> int:
     devices = len(jax.local_devices()) if devices is None else devices
     for count in range(devices, 1, -1):
         envs, rest = divmod(config.num_envs, count)
-        if rest == 0 and (envs * config.rollout_length) % config.minibatches == 0:
+        samples, uneven = divmod(envs * config.rollout_length, config.minibatches)
+        if rest == 0 and not uneven and samples >= MIN_SPLIT_MINIBATCH:
             return count
     return 1
+
+
+# The fewest samples of a minibatch each device must hold for a split to pay for its
+# exchanges, about 80 µs each on this 2-core VM (one per gradient step). One CartPole PPO
+# seed, 256 per device (16 envs × 128 steps, 4 minibatches): split faster than one core; 128
+# per device (pgax's default 8 envs): slower (benchmarks/results/data_parallel_speed.json).
+MIN_SPLIT_MINIBATCH = 256
 
 
 def pad_runs(x, count: int):
