@@ -57,11 +57,13 @@ def _rollout(config, envs: int):
     return runner, state, batch
 
 
-@pytest.mark.parametrize("normalize_advantages", [True, False])
-def test_a_split_update_is_the_whole_batch_update(normalize_advantages):
+@pytest.mark.parametrize("algo, normalize_advantages", [("ppo", True), ("ppo", False),
+                                                        ("trpo", True)])
+def test_a_split_update_is_the_whole_batch_update(algo, normalize_advantages):
     # Two epochs of one minibatch each: no shuffle, so the split update must be the whole
-    # batch's gradient steps exactly (up to float summation order).
-    config = pgax.agents.make_config("ppo", num_envs=8, rollout_length=16, epochs=2,
+    # batch's gradient steps exactly (up to float summation order); TRPO's natural step
+    # (gradient, Fisher-vector products, line search) comes before them.
+    config = pgax.agents.make_config(algo, num_envs=8, rollout_length=16, epochs=2,
                                      minibatches=1, normalize_advantages=normalize_advantages)
     runner, state, batch = _rollout(config, 8)
     key = jax.random.PRNGKey(2)
@@ -122,8 +124,23 @@ def test_which_runs_are_split():
                                              minibatches=4), 1, devices=4) == 3
     assert devices.data_parallel_split(agent("a2c", num_envs=16, rollout_length=128), 1,
                                        devices=2) == 1  # not declared
+    assert devices.data_parallel_split(agent("trpo"), 1, devices=2) == 2  # 8 × 256 / 4 / 2
     recurrent = agent("ppo", num_envs=16, network={"core": "gru"})
     assert devices.data_parallel_split(recurrent, 1, devices=2) == 1
+
+
+def test_a_subclass_of_a_split_algorithm_is_not_split_unless_it_says_so():
+    # It may adapt to the batch (a KL penalty, an early stop), which a split would make
+    # differ between the devices.
+    from pgax.agents.ppo import PPOConfig
+
+    @dataclasses.dataclass(frozen=True)
+    class AdaptivePPOConfig(PPOConfig):
+        pass
+
+    config = AdaptivePPOConfig(num_envs=16)
+    assert devices.data_parallel_split(config, 1, devices=2) == 1
+    assert devices.data_parallel_split(PPOConfig(num_envs=16), 1, devices=2) == 2
 
 
 def test_the_env_variable_keeps_a_run_on_one_device(monkeypatch):

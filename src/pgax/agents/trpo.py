@@ -34,6 +34,7 @@ from pgax._checks import check_count, check_non_negative, check_step_size
 from pgax.agents import terms
 from pgax.agents.base import ActorCriticAgent, AgentConfig, check_advantage_fields
 from pgax.agents.registry import register
+from pgax.core import data_parallel
 from pgax.errors import ConfigError
 from pgax.nets.action_distributions import distribution_for
 
@@ -72,6 +73,7 @@ class TRPOConfig(AgentConfig):
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
                                             "value_coef")
+    DATA_PARALLEL: ClassVar[bool] = True
 
     def check(self):
         super().check()
@@ -148,7 +150,9 @@ def natural_policy_step(agent, params, observations, actions, old_log_probs, old
     def mean_kl(flat, observations=observations, old_outputs=old_outputs):
         return jnp.mean(dist.kl(old_outputs, outputs_of(flat, observations)))
 
-    gradient = jax.grad(surrogate)(flat_actor)
+    # A batch split over devices (pgax.core.data_parallel): the surrogate, the mean KL and
+    # their derivatives are means over samples, so each is the mean of the devices' own.
+    gradient = data_parallel.mean(jax.grad(surrogate)(flat_actor))
     every = config.fisher_subsample
     fisher_observations = jax.tree.map(lambda x: x[::every], observations)
     fisher_old = jax.tree.map(lambda x: x[::every], old_outputs)
@@ -157,16 +161,17 @@ def natural_policy_step(agent, params, observations, actions, old_log_probs, old
         jax.grad(lambda flat: mean_kl(flat, fisher_observations, fisher_old)), flat_actor)
 
     def fisher_vector(v):
-        return kl_hessian(v) + config.cg_damping * v
+        return data_parallel.mean(kl_hessian(v)) + config.cg_damping * v
 
     direction = conjugate_gradient(fisher_vector, gradient, config.cg_iterations)
     curvature = jnp.dot(direction, fisher_vector(direction))
     full_step = jnp.sqrt(2.0 * config.max_kl / jnp.maximum(curvature, 1e-12)) * direction
-    old_surrogate = surrogate(flat_actor)
+    old_surrogate = data_parallel.mean(surrogate(flat_actor))
 
     def evaluate(k):
         candidate = flat_actor + 0.5 ** k.astype(jnp.float32) * full_step
-        kl, improvement = mean_kl(candidate), surrogate(candidate) - old_surrogate
+        kl, new_surrogate = data_parallel.mean((mean_kl(candidate), surrogate(candidate)))
+        improvement = new_surrogate - old_surrogate
         return kl, improvement, (kl <= config.max_kl) & (improvement > 0)
 
     def not_accepted(carry):
@@ -199,7 +204,13 @@ class TRPOAgent(ActorCriticAgent):
         """The natural-gradient step of the actor, on the whole batch."""
         advantages = whole.advantages
         if self.config.normalize_advantages:
-            advantages = (advantages - jnp.mean(advantages)) / (jnp.std(advantages) + 1e-8)
+            if data_parallel.active():  # the whole batch's mean and std, over the devices
+                mean, square = data_parallel.mean((jnp.mean(advantages),
+                                                   jnp.mean(advantages**2)))
+                std = jnp.sqrt(jnp.maximum(square - mean**2, 0.0))
+            else:
+                mean, std = jnp.mean(advantages), jnp.std(advantages)
+            advantages = (advantages - mean) / (std + 1e-8)
         params, metrics = natural_policy_step(self, state.params, whole.observations,
                                               whole.actions, whole.log_probs,
                                               whole.policy_outputs, advantages)

@@ -19,22 +19,29 @@ Outside `axis` every function here is the identity, so single-device programs ar
 from __future__ import annotations
 
 import contextlib
+import threading
 
 import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-_AXIS: list[str] = []  # the data axis of the program being traced, if any
+
+class _Tracing(threading.local):
+    def __init__(self):
+        self.axes: list[str] = []  # the data axis of the program this thread traces, if any
+
+
+_TRACING = _Tracing()
 
 
 @contextlib.contextmanager
 def axis(name: str):
     """Trace the enclosed code as one device's share of a run split over mapped axis `name`."""
-    _AXIS.append(name)
+    _TRACING.axes.append(name)
     try:
         yield
     finally:
-        _AXIS.pop()
+        _TRACING.axes.pop()
 
 
 def traced_over(fn, name: str):
@@ -47,7 +54,7 @@ def traced_over(fn, name: str):
 
 
 def active() -> bool:
-    return bool(_AXIS)
+    return bool(_TRACING.axes)
 
 
 def _in_one_exchange(collective, x):
@@ -55,37 +62,37 @@ def _in_one_exchange(collective, x):
     # took 2.96 s with a pmean per statistic and 2.2-2.3 s with them packed into one.
     leaves, tree = jax.tree.flatten(x)
     if len(leaves) == 1:
-        return jax.tree.unflatten(tree, [collective(leaves[0], _AXIS[-1])])
+        return jax.tree.unflatten(tree, [collective(leaves[0], _TRACING.axes[-1])])
     flat, unravel = ravel_pytree(leaves)
-    return jax.tree.unflatten(tree, unravel(collective(flat, _AXIS[-1])))
+    return jax.tree.unflatten(tree, unravel(collective(flat, _TRACING.axes[-1])))
 
 
 def mean(x):
     """x averaged over the devices of the run (every leaf of a pytree, in one exchange)."""
-    return _in_one_exchange(jax.lax.pmean, x) if _AXIS else x
+    return _in_one_exchange(jax.lax.pmean, x) if _TRACING.axes else x
 
 
 def total(x):
     """x summed over the devices of the run (in one exchange)."""
-    return _in_one_exchange(jax.lax.psum, x) if _AXIS else x
+    return _in_one_exchange(jax.lax.psum, x) if _TRACING.axes else x
 
 
 def minimum(x):
     """x's least value over the devices of the run."""
-    return jax.tree.map(lambda v: jax.lax.pmin(v, _AXIS[-1]), x) if _AXIS else x
+    return jax.tree.map(lambda v: jax.lax.pmin(v, _TRACING.axes[-1]), x) if _TRACING.axes else x
 
 
 def own_key(key):
     """A key of this device's own: `key` folded with its index (`key` itself outside
     `axis`), so devices that share a key draw different environments and noise from it."""
-    return jax.random.fold_in(key, index()) if _AXIS else key
+    return jax.random.fold_in(key, index()) if _TRACING.axes else key
 
 
 def size() -> int:
     """How many devices share the run (1 outside `axis`)."""
-    return jax.lax.axis_size(_AXIS[-1]) if _AXIS else 1
+    return jax.lax.axis_size(_TRACING.axes[-1]) if _TRACING.axes else 1
 
 
 def index():
     """This device's position among them (0 outside `axis`)."""
-    return jax.lax.axis_index(_AXIS[-1]) if _AXIS else jnp.zeros((), jnp.int32)
+    return jax.lax.axis_index(_TRACING.axes[-1]) if _TRACING.axes else jnp.zeros((), jnp.int32)

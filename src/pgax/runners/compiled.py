@@ -275,15 +275,9 @@ class CompiledRunner:
 def _map_environment_axis(per_environment, shared, state: RunnerState) -> RunnerState:
     """`state` with `per_environment` applied to every leaf indexed by environment and
     `shared` to the rest (the agent and the key, which every device of a split run holds)."""
-    def each(tree):
-        return jax.tree.map(per_environment, tree)
-
-    return state._replace(
-        agent=jax.tree.map(shared, state.agent), key=shared(state.key),
-        env_state=each(state.env_state), observations=each(state.observations),
-        episode_return=each(state.episode_return), episode_length=each(state.episode_length),
-        discounted_return=each(state.discounted_return), carry=each(state.carry),
-        starts=None if state.starts is None else each(state.starts))
+    return RunnerState(**{
+        name: jax.tree.map(shared if name in ("agent", "key") else per_environment, value)
+        for name, value in state._asdict().items()})
 
 
 def check_fits(params, template, name: str) -> None:

@@ -28,14 +28,15 @@ def lanes(runs: int, devices: int | None = None) -> int:
 def data_parallel_split(config, runs: int, devices: int | None = None) -> int:
     """Over how many devices to split a single run's environments (1: not split).
 
-    A run of an algorithm whose update allows it (`DATA_PARALLEL`: PPO), with an MLP torso and
+    A run of an algorithm whose update allows it (`DATA_PARALLEL` declared by its own config
+    class, not inherited, since a subclass may adapt to the batch: PPO, TRPO), with an MLP torso and
     no recurrent core, is split over the most devices that divide its environments into
     blocks whose samples divide into its minibatches of at least MIN_SPLIT_MINIBATCH each.
     One CartPole PPO seed (16 envs × 128 steps, 4 × 4 minibatches), 500k steps: a second call
     of 2.13 s split over 2 CPU devices, 2.78 s unsplit (BENCHMARKS.md).
     PGAX_DATA_PARALLEL=0 keeps every run on one device."""
     if (runs != 1 or os.environ.get("PGAX_DATA_PARALLEL", "").strip() == "0"
-            or not type(config).DATA_PARALLEL or config.network.recurrent
+            or not vars(type(config)).get("DATA_PARALLEL", False) or config.network.recurrent
             or config.network.torso != "mlp"):
         return 1
     devices = len(jax.local_devices()) if devices is None else devices
