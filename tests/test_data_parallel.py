@@ -50,6 +50,18 @@ def test_split_moments_are_the_whole_batch_moments():
         np.testing.assert_array_equal(mine[0], mine[1])  # both devices hold the same
 
 
+def test_split_explained_variance_is_the_whole_batch_one():
+    from pgax.agents.base import explained_variance
+
+    key_v, key_g = jax.random.split(jax.random.PRNGKey(4))
+    targets = jax.random.normal(key_g, (16, 6)) * 3 + 1
+    values = targets + jax.random.normal(key_v, (16, 6))
+    whole = explained_variance(values, targets)
+    split = _over_two_devices(explained_variance, 2)(_halves(values, 1), _halves(targets, 1))
+    np.testing.assert_allclose(split, [whole, whole], rtol=1e-5)
+    assert 0.5 < float(whole) < 1.0
+
+
 def _rollout(config, envs: int):
     runner, _ = make_runner("CartPole-v1", dataclasses.replace(config, num_envs=envs))
     state = runner.init(jax.random.PRNGKey(1), 10)
