@@ -264,14 +264,7 @@ class Batch(NamedTuple):
 def explained_variance(values, targets):
     """1 − Var[G − v]/Var[G]: 1 for a perfect critic, 0 for a constant one (over the whole
     batch when it is split over devices, pgax.core.data_parallel)."""
-    errors = targets - values
-    if data_parallel.active():
-        mean_g, mean_e, square_g, square_e = data_parallel.mean(
-            (jnp.mean(targets), jnp.mean(errors), jnp.mean(targets**2), jnp.mean(errors**2)))
-        var = jnp.maximum(square_g - mean_g**2, 0.0)
-        error_var = jnp.maximum(square_e - mean_e**2, 0.0)
-    else:
-        var, error_var = jnp.var(targets), jnp.var(errors)
+    (_, var), (_, error_var) = data_parallel.moments(targets, targets - values)
     return jnp.where(var > 0, 1.0 - error_var / var, jnp.nan)
 
 

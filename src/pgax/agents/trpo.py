@@ -204,13 +204,8 @@ class TRPOAgent(ActorCriticAgent):
         """The natural-gradient step of the actor, on the whole batch."""
         advantages = whole.advantages
         if self.config.normalize_advantages:
-            if data_parallel.active():  # the whole batch's mean and std, over the devices
-                mean, square = data_parallel.mean((jnp.mean(advantages),
-                                                   jnp.mean(advantages**2)))
-                std = jnp.sqrt(jnp.maximum(square - mean**2, 0.0))
-            else:
-                mean, std = jnp.mean(advantages), jnp.std(advantages)
-            advantages = (advantages - mean) / (std + 1e-8)
+            [(mean, variance)] = data_parallel.moments(advantages)  # over every device
+            advantages = (advantages - mean) / (jnp.sqrt(variance) + 1e-8)
         params, metrics = natural_policy_step(self, state.params, whole.observations,
                                               whole.actions, whole.log_probs,
                                               whole.policy_outputs, advantages)

@@ -77,6 +77,18 @@ def total(x):
     return _in_one_exchange(jax.lax.psum, x) if _TRACING.axes else x
 
 
+def moments(*arrays, axis=None):
+    """[(mean, variance)] of each array over `axis` and, for a split run, over every device,
+    in one exchange: each device's own two-pass moments combined as
+    var = mean_d(var_d) + mean_d(m_d²) − m², so only the spread of the devices' means is a
+    difference of squares. Outside `axis`: jnp.mean and jnp.var, unchanged."""
+    own = [(jnp.mean(a, axis=axis), jnp.var(a, axis=axis)) for a in arrays]
+    if not _TRACING.axes:
+        return own
+    exchanged = mean([(m, v, m**2) for m, v in own])
+    return [(m, v + jnp.maximum(square - m**2, 0.0)) for m, v, square in exchanged]
+
+
 def minimum(x):
     """x's least value over the devices of the run."""
     return jax.tree.map(lambda v: jax.lax.pmin(v, _TRACING.axes[-1]), x) if _TRACING.axes else x

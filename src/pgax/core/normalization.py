@@ -35,18 +35,9 @@ def update_running_mean_std(stats: RunningMeanStd, batch) -> RunningMeanStd:
         M2 = var_A n_A + var_B n_B + δ² n_A n_B / n,  var = M2 / n.
     """
     batch = jnp.asarray(batch, jnp.float32).reshape((-1, *stats.mean.shape))
-    if data_parallel.active():  # the batch is this device's block: take the whole one's moments
-        batch_count = batch.shape[0] * data_parallel.size()
-        # Each device's own two-pass moments, combined: var = mean(var_d) + var(mean_d), so
-        # only the spread of the devices' means is taken as a difference of squares.
-        own_mean = jnp.mean(batch, axis=0)
-        batch_mean, within, mean_square = data_parallel.mean(
-            (own_mean, jnp.var(batch, axis=0), own_mean**2))
-        batch_var = within + jnp.maximum(mean_square - batch_mean**2, 0.0)
-    else:
-        batch_count = batch.shape[0]
-        batch_mean = jnp.mean(batch, axis=0)
-        batch_var = jnp.var(batch, axis=0)
+    # A run split over devices holds its block here; the moments are the whole batch's.
+    batch_count = batch.shape[0] * data_parallel.size()
+    [(batch_mean, batch_var)] = data_parallel.moments(batch, axis=0)
     delta = batch_mean - stats.mean
     total = stats.count + batch_count
     mean = stats.mean + delta * batch_count / total

@@ -74,10 +74,9 @@ def first_fault_over_devices(fault, envs_per_device: int):
     """The `environment_fault` code of a run whose environments are split over devices, each
     holding `envs_per_device` of them in order: the earliest fault of any device, numbered
     among all the run's environments."""
-    devices = data_parallel.size()
     t, env = jnp.divmod(fault // 2, envs_per_device)
     env = data_parallel.index() * envs_per_device + env
-    code = 2 * (t * envs_per_device * devices + env) + fault % 2
+    code = 2 * (t * envs_per_device * data_parallel.size() + env) + fault % 2
     never = jnp.iinfo(jnp.int32).max
     first = data_parallel.minimum(jnp.where(fault >= 0, code, never))
     return jnp.where(first == never, -1, first).astype(jnp.int32)
