@@ -1,4 +1,4 @@
-"""One PPO seed split over the CPU's devices against the same seed unsplit.
+"""One PPO or TRPO seed split over the CPU's devices against the same seed unsplit.
 
     python benchmarks/data_parallel.py [--seeds 12] [--json FILE]
     python benchmarks/data_parallel.py --speed [--json FILE]
@@ -86,7 +86,7 @@ def speed(results: dict) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--seeds", type=int, default=12)
+    parser.add_argument("--seeds", type=int, default=12, help="seeds per mode (learning)")
     parser.add_argument("--speed", action="store_true", help="the wall clocks instead")
     parser.add_argument("--json", default=None, help="where to write (default "
                         "results/data_parallel_learning.json, or _speed.json with --speed)")
