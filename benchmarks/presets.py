@@ -39,6 +39,9 @@ THRESHOLDS = {
     "Catch-bsuite": 0.8,
     "Breakout-MinAtar": 10.0,
     "MemoryChain": 0.9,
+    "HalfCheetah-v5": 1000.0,
+    "Hopper-v5": 1000.0,
+    "Walker2d-v5": 1000.0,
 }
 
 CASES = [f"{algo}:{env}" for env in THRESHOLDS for algo in ("ppo", "a2c", "trpo")

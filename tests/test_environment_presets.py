@@ -61,3 +61,24 @@ def test_no_flags_reach_the_documented_return(env, algo):
     # What `pgax train ALGO --env ID` runs with no other flag: 3 seeds, the preset's steps.
     run = pgax.train(algo, env, presets.steps_for(env, algo), seeds=3, progress=False)
     assert min(run.eval_return_per_seed) >= DOCUMENTED_RETURN[env], run.eval_return_per_seed
+
+
+@pytest.mark.parametrize("algo, expected", [
+    ("trpo", {"num_envs": 2, "rollout_length": 1024, "max_kl": 0.01, "cg_iterations": 25,
+              "epochs": 20, "learning_rate": 1e-3}),
+    ("a2c", {"num_envs": 4, "rollout_length": 8, "optimizer": "rmsprop",
+             "learning_rate": 9.6e-4, "gae_lambda": 0.9, "initial_log_std": -2.0}),
+])
+def test_trpo_and_a2c_on_mujoco_take_the_zoos_settings_and_a_million_steps(algo, expected):
+    from pgax.cli import parse_train
+
+    chosen = presets.overrides_for("Hopper-v5", algo, None, {})
+    assert {k: chosen[k] for k in expected} == expected
+    # The family's environment side too: normalised observations and rewards, no entropy.
+    assert chosen["normalize_observations"] and chosen["normalize_rewards"]
+    assert presets.overrides_for("Ant-v5", algo, None, {})["num_envs"] == expected["num_envs"]
+    for env in MEASURED_IN_BENCHMARKS:
+        assert presets.steps_for(env, algo) == 1_000_000
+    config = pgax.agents.make_config(algo, **chosen)
+    assert config.num_envs == expected["num_envs"]
+    assert parse_train([algo, "--env", "Walker2d-v5"])[1].steps == 1_000_000

@@ -142,9 +142,21 @@ MemoryChain:
 HalfCheetah-v5:
   ppo:
     steps: 1000000
+  a2c:
+    steps: 1000000
+  trpo:
+    steps: 1000000
 Hopper-v5:
   ppo:
     steps: 1000000
+  a2c:
+    steps: 1000000
+  trpo:
+    steps: 1000000
 Walker2d-v5:
   ppo:
+    steps: 1000000
+  a2c:
+    steps: 1000000
+  trpo:
     steps: 1000000

@@ -26,7 +26,10 @@ Over a family's settings lie an environment's own where pgax ships them
 
 Other algorithms take the family's environment-side settings (normalisation, torso, entropy)
 and keep their own optimisation defaults, except A2C on Atari (16 envs × 5 steps, RMSprop 7e-4,
-value coefficient 0.25; Mnih et al. 2016, SB3 zoo).
+value coefficient 0.25; Mnih et al. 2016, SB3 zoo) and TRPO and A2C on MuJoCo (the SB3 zoo's:
+TRPO 2 envs × 1024 steps, δ 0.01, 25 conjugate-gradient iterations, damping 0.1, the critic by
+20 passes of Adam 1e-3; A2C 4 envs × 8 steps, RMSprop 9.6e-4 annealed, λ 0.9, value
+coefficient 0.4, raw advantages, σ starting at e^-2).
 """
 
 from __future__ import annotations
@@ -68,6 +71,23 @@ _ALGORITHM = {
     ("minatar", "ppo"): {"num_envs": 64, "rollout_length": 128, "epochs": 4,
                          "minibatches": 8, "learning_rate": 5e-4, "entropy_coef": 0.01},
 }
+# TRPO on MuJoCo: the RL Baselines3 Zoo's tuned settings for sb3-contrib's TRPO (2 envs ×
+# 1024 steps, δ 0.01, 25 CG iterations, damping 0.1, the critic by 20 passes of Adam 1e-3 over
+# minibatches of 128; Raffin 2020, rl-baselines3-zoo hyperparams/trpo.yml).
+_ALGORITHM[("mujoco", "trpo")] = {
+    "num_envs": 2, "rollout_length": 1024, "epochs": 20, "minibatches": 16,
+    "learning_rate": 1e-3, "gamma": 0.99, "gae_lambda": 0.95, "max_kl": 0.01,
+    "cg_iterations": 25, "cg_damping": 0.1, "line_search_steps": 10,
+    "hidden_sizes": (64, 64), "activation": "tanh", "shared_torso": False}
+# A2C on MuJoCo: the zoo's tuned A2C for the PyBullet locomotion tasks without its
+# state-dependent exploration (4 envs × 8 steps, RMSprop 9.6e-4 annealed, λ 0.9, value
+# coefficient 0.4, gradient norm 0.5, raw advantages, σ starting at e^-2; rl-baselines3-zoo
+# hyperparams/a2c.yml).
+_ALGORITHM[("mujoco", "a2c")] = {
+    "num_envs": 4, "rollout_length": 8, "optimizer": "rmsprop", "learning_rate": 9.6e-4,
+    "anneal_lr": True, "gamma": 0.99, "gae_lambda": 0.9, "value_coef": 0.4,
+    "max_grad_norm": 0.5, "normalize_advantages": False, "initial_log_std": -2.0,
+    "hidden_sizes": (64, 64), "activation": "tanh", "shared_torso": False}
 _ALGORITHM[("mujoco", "ppo_kl")] = {k: v for k, v in _ALGORITHM[("mujoco", "ppo")].items()
                                  if k != "clip_eps"}
 
