@@ -11,6 +11,7 @@ from pgax.training.callbacks import (
     Callback,
     Checkpoint,
     Evaluation,
+    ImportsInBackground,
     MetricsCSV,
     OnEval,
     ProgressBar,
@@ -22,6 +23,6 @@ from pgax.training.results import Run
 from pgax.training.schedule import Schedule, schedule
 from pgax.training.trainer import History, Trainer
 
-__all__ = ["Callback", "Checkpoint", "Evaluation", "History", "MetricsCSV", "OnEval",
-           "ProgressBar", "Run", "Schedule", "StopAtReturn", "TensorBoard", "Trainer", "WandB",
-           "schedule"]
+__all__ = ["Callback", "Checkpoint", "Evaluation", "History", "ImportsInBackground",
+           "MetricsCSV", "OnEval", "ProgressBar", "Run", "Schedule", "StopAtReturn",
+           "TensorBoard", "Trainer", "WandB", "schedule"]
