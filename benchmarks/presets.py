@@ -8,7 +8,8 @@ Each case runs exactly the command a user types, `pgax train ALGO --env ID --out
 process, and reads results.json: the final greedy evaluation per seed (16 episodes each),
 the steps, the wall clock. A case passes when every seed reaches the environment's
 documented return (THRESHOLDS: the return at which the task counts as solved, or as learned
-where no such line exists). Results go to benchmarks/results/presets.json, one entry per case,
+where no such line exists; on MuJoCo, which has neither, the peers' published return at the
+same budget, per algorithm in ALGORITHM_THRESHOLDS). Results go to benchmarks/results/presets.json, one entry per case,
 merged with earlier runs of other cases.
 """
 
@@ -39,9 +40,21 @@ THRESHOLDS = {
     "Catch-bsuite": 0.8,
     "Breakout-MinAtar": 10.0,
     "MemoryChain": 0.9,
-    "HalfCheetah-v5": 1000.0,
-    "Hopper-v5": 1000.0,
-    "Walker2d-v5": 1000.0,
+    # MuJoCo has no solved line (Hopper and Walker2d pay 1 per step for staying up, so a
+    # policy that only stands scores about 1000): the documented return is the peers' own at
+    # 1M steps, per algorithm (below); PPO's, the lower of CleanRL's (3 seeds, v4) and the
+    # RL Baselines3 Zoo's (1 run, v3).
+    "HalfCheetah-v5": 1442.6,
+    "Hopper-v5": 2382.9,
+    "Walker2d-v5": 2288.0,
+}
+# A2C and TRPO on MuJoCo: the RL Baselines3 Zoo's published return at 1M steps (its
+# benchmark table, one run each on the v3 tasks), the only published line for them.
+ALGORITHM_THRESHOLDS = {
+    ("a2c", "HalfCheetah-v5"): 3041.0, ("a2c", "Hopper-v5"): 734.0,
+    ("a2c", "Walker2d-v5"): 582.0,
+    ("trpo", "HalfCheetah-v5"): 1786.0, ("trpo", "Hopper-v5"): 3618.0,
+    ("trpo", "Walker2d-v5"): 4933.0,
 }
 
 CASES = [f"{algo}:{env}" for env in THRESHOLDS for algo in ("ppo", "a2c", "trpo")
@@ -58,7 +71,7 @@ def run_case(algo: str, env: str, out: Path) -> dict:
         return {"command": f"pgax train {algo} --env {env}", "error": done.stderr[-2000:]}
     results = json.loads((out / "results.json").read_text())
     per_seed = results["eval_return_per_seed"]
-    threshold = THRESHOLDS[env]
+    threshold = ALGORITHM_THRESHOLDS.get((algo, env), THRESHOLDS[env])
     return {"command": f"pgax train {algo} --env {env}", "steps": results["steps"],
             "eval_return_per_seed": per_seed, "eval_return_mean": results["eval_return_mean"],
             "threshold": threshold, "passed": all(v >= threshold for v in per_seed),

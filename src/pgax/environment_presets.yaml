@@ -139,6 +139,10 @@ MemoryChain:
 # MuJoCo v5 locomotion: the mujoco family's PPO (CleanRL's settings) over 1M steps, CleanRL's
 # budget. 3 seeds (benchmarks/results/mujoco_returns.json, greedy): HalfCheetah-v5
 # 1794 / 1577 / 2968, Hopper-v5 3679 / 3561 / 2983, Walker2d-v5 6549 / 4036 / 4543.
+# A2C and TRPO: the mujoco family's (the RL Baselines3 Zoo's settings) over the zoo's 1M steps;
+# 3 seeds (benchmarks/results/presets.json, greedy), below the zoo's published single runs on
+# some seed of each: TRPO 3659 / 1715 / 1737, 1622 / 3008 / 1261, 1543 / 4798 / 4719;
+# A2C −594 / 2841 / 1084, 1007 / 394 / 505, 907 / 390 / 931.
 HalfCheetah-v5:
   ppo:
     steps: 1000000
