@@ -2,7 +2,6 @@
 
 import dataclasses
 import json
-import sys
 from typing import ClassVar
 
 import jax
@@ -131,27 +130,6 @@ def test_a_callback_sees_parameters_and_returns_at_every_evaluation_and_can_stop
     short = pgax.train("a2c", "CartPole-v1", 4 * 32 * 6, evals=3, callbacks=[stopped], **kwargs)
     assert len(stopped.seen) == 1 and list(short.eval_steps) == [run.eval_steps[0]]
     np.testing.assert_array_equal(short.eval_returns[0], run.eval_returns[0])
-
-
-def test_imports_in_background_load_their_modules_while_training_and_skip_broken_ones(
-        tmp_path, monkeypatch):
-    from pgax.training import ImportsInBackground
-
-    (tmp_path / "pgax_test_plotting_stand_in.py").write_text("LOADED = True\n")
-    (tmp_path / "pgax_test_broken_module.py").write_text("raise ImportError('no')\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    names = ("pgax_test_broken_module", "pgax_test_plotting_stand_in")
-    for name in names:
-        monkeypatch.delitem(sys.modules, name, raising=False)
-    prefetch = ImportsInBackground(names)
-    pgax.train("a2c", "CartPole-v1", 4 * 32 * 2, evals=1, num_envs=4, rollout_length=32,
-               seeds=1, progress=False, callbacks=[prefetch])
-    assert prefetch.thread is None  # joined when training ended
-    assert sys.modules["pgax_test_plotting_stand_in"].LOADED
-    assert "pgax_test_broken_module" not in sys.modules
-    already = ImportsInBackground(("json",))
-    already.on_start(None)
-    assert already.thread is None  # nothing to load, no thread
 
 
 def test_stop_at_return_means_the_mean_over_runs_on_the_host_runner_too():

@@ -243,7 +243,7 @@ def run_train(algo: str, options) -> dict:
     from rich.table import Table
 
     from pgax.api import train
-    from pgax.training import ImportsInBackground, MetricsCSV
+    from pgax.training import MetricsCSV
 
     out = train_out(algo, options)
     extra = {}
@@ -251,9 +251,7 @@ def run_train(algo: str, options) -> dict:
         extra["reference_params"] = _reference_params(options.reference)
     if getattr(options, "actors", None) is not None or getattr(options, "address", None):
         extra.update(actors=options.actors, address=options.address)
-    # What Run.save draws the learning curve with, loaded while the compiled loop runs.
-    callbacks = [MetricsCSV(out / "metrics.csv"),
-                 ImportsInBackground(("matplotlib.figure", "matplotlib.backends.backend_agg"))]
+    callbacks = [MetricsCSV(out / "metrics.csv")]
     if options.wandb:
         from pgax.training import WandB
         from pgax.training.results import describe_run

@@ -11,7 +11,6 @@ from pgax.training.callbacks import (
     Callback,
     Checkpoint,
     Evaluation,
-    ImportsInBackground,
     MetricsCSV,
     OnEval,
     ProgressBar,
@@ -23,6 +22,6 @@ from pgax.training.results import Run
 from pgax.training.schedule import Schedule, schedule
 from pgax.training.trainer import History, Trainer
 
-__all__ = ["Callback", "Checkpoint", "Evaluation", "History", "ImportsInBackground",
-           "MetricsCSV", "OnEval", "ProgressBar", "Run", "Schedule", "StopAtReturn",
-           "TensorBoard", "Trainer", "WandB", "schedule"]
+__all__ = ["Callback", "Checkpoint", "Evaluation", "History", "MetricsCSV", "OnEval",
+           "ProgressBar", "Run", "Schedule", "StopAtReturn", "TensorBoard", "Trainer", "WandB",
+           "schedule"]

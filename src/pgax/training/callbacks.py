@@ -184,41 +184,6 @@ class TensorBoard(Callback):
             self.log = None
 
 
-class ImportsInBackground(Callback):
-    """Imports `modules` on a thread of their own once training starts, so that what runs after
-    training (the learning-curve plot) finds them loaded: compiled training runs outside the
-    interpreter lock, and a warm `pgax train ppo --env CartPole-v1 --seeds 3` spent 0.43 s of
-    its 6 s importing matplotlib after it. A module that fails to import is left for its real
-    user to report."""
-
-    def __init__(self, modules):
-        self.modules = tuple(modules)
-        self.thread = None
-
-    def _import(self) -> None:
-        import importlib
-
-        for name in self.modules:
-            try:
-                importlib.import_module(name)
-            except Exception:  # the main thread's own import says what is wrong
-                pass
-
-    def on_start(self, trainer) -> None:
-        import sys
-        import threading
-
-        if all(name in sys.modules for name in self.modules):
-            return
-        self.thread = threading.Thread(target=self._import, name="pgax-imports", daemon=True)
-        self.thread.start()
-
-    def on_end(self, trainer) -> None:
-        if self.thread is not None:  # what follows needs them; no import left mid-way at exit
-            self.thread.join()
-            self.thread = None
-
-
 class MetricsCSV(Callback):
     """`path` (metrics.csv) rewritten atomically after every evaluation with every iteration
     so far: steps, run, and each metric."""
