@@ -82,3 +82,14 @@ def test_trpo_and_a2c_on_mujoco_take_the_zoos_settings_and_a_million_steps(algo,
     config = pgax.agents.make_config(algo, **chosen)
     assert config.num_envs == expected["num_envs"]
     assert parse_train([algo, "--env", "Walker2d-v5"])[1].steps == 1_000_000
+
+
+@pytest.mark.learning
+@pytest.mark.parametrize("algo, steps", [("trpo", 61_440), ("a2c", 100_000)])
+def test_trpo_and_a2c_with_the_mujoco_preset_balance_the_inverted_pendulum(algo, steps):
+    # The mujoco family's TRPO and A2C settings, no flag of their own, on the one MuJoCo task
+    # short enough for CI. InvertedPendulum-v5 pays 1 per step up to 1000; a random policy
+    # keeps the pole up for about 5-10 steps.
+    run = pgax.train(algo, "InvertedPendulum-v5", steps, seeds=2, evals=1, progress=False)
+    assert run.config.num_envs == {"trpo": 2, "a2c": 4}[algo]  # the preset was applied
+    assert min(run.eval_return_per_seed) >= 900.0, run.eval_return_per_seed
