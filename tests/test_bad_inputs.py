@@ -23,6 +23,8 @@ CLI_CASES = [
     (["train", "ppo", "--learning-rate", "-1"], "--learning-rate is -1.0; it must be a finite"),
     (["train", "ppo", "--env", "NoSuchEnv-v0"], "is not known to pgax, gymnax or Gymnasium"),
     (["train", "ppo", "--env", "nosuchmod:Foo-v0"], "needs module 'nosuchmod', which is not"),
+    (["train", "ppo", "--env", "Pendulum-v0"], "is an old version: Environment version v0 for "
+     "`Pendulum` is deprecated. Please use `Pendulum-v1` instead."),
     (["train", "ppo", "--steps", "1e20"], "--steps is 1e+20; pgax counts steps and updates in"),
     (["train", "ppo", "--steps", "1234.5"], "is not a whole number"),
     (["train", "ppo", "--out", ""], "--out is empty; give a directory"),

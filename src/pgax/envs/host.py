@@ -362,7 +362,9 @@ def gymnasium_factory(name: str, atari_preprocessing: bool = True,
                 f"environment {name!r} is not known to pgax, gymnax or Gymnasium ({error}); "
                 "give a registered Gymnasium id (import the package that registers it "
                 "first), a pgax or gymnax id, or 'envpool:TASK'.") from error
-        raise
+        if isinstance(error, gym_error.DeprecatedEnv):  # its message names the version to use
+            raise ConfigError(f"environment {name!r} is an old version: {error}") from error
+        raise ConfigError(f"Gymnasium could not make environment {name!r}: {error}") from error
     return make
 
 
