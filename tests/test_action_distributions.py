@@ -323,3 +323,15 @@ def test_numpy_policy_acts_as_the_network_and_the_distribution(name, std):
     np.testing.assert_allclose(policy.sample(observations, noise),
                                dist.sample(outputs, jnp.asarray(noise)), atol=1e-5)
     np.testing.assert_allclose(policy.greedy(observations), dist.greedy(outputs), atol=1e-5)
+
+
+def test_an_action_space_is_described_in_words_for_messages():
+    from pgax.spaces import ActionSpec
+
+    assert ActionSpec("discrete", num_actions=2).describe() == "2 discrete actions"
+    assert ActionSpec("continuous", action_dim=1, low=(-2.0,), high=(2.0,)).describe() == \
+        "a 1-vector in [-2, 2]^1"
+    assert ActionSpec("continuous", action_dim=2, low=(-1.0, 0.0),
+                      high=(1.0, 0.5)).describe() == \
+        "a 2-vector in the box (-1.0, 0.0) to (1.0, 0.5)"
+    assert ActionSpec.multi_discrete([3, 4]).describe() == "one of (3, 4) choices per part"

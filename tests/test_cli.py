@@ -76,10 +76,12 @@ def test_experiment_command_writes_its_three_files(tmp_path):
 
 
 def test_train_command_writes_results_metrics_and_the_curve(tmp_path):
+    tmp_path = tmp_path / "run[video]"  # printed as it is, not read as Rich's markup
     done = _pgax("train", "ppo", "--env", "CartPole-v1", "--steps", "4096", "--num-envs", "4",
                  "--rollout-length", "32", "--seeds", "2", "--evals", "2", "--no-progress",
                  "--out", str(tmp_path))
     assert done.returncode == 0, done.stderr
+    assert "run[video]/results.json" in "".join(done.stdout.split()), done.stdout
     results = json.loads((tmp_path / "results.json").read_text())
     # The table prints the returns the run saved, seed by seed.
     for seed, value in enumerate(results["eval_return_per_seed"]):

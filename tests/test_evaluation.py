@@ -136,7 +136,9 @@ def test_an_atari_agent_is_filmed_from_the_raw_screen_while_it_sees_preprocessed
 
 @pytest.mark.parametrize("args, message", [
     (["--episodes", "0"], "--episodes is 0"),
-    (["--env", "Acrobot-v1"], "same spaces"),
+    (["--env", "Acrobot-v1"], "Acrobot-v1 observes (6,) and takes 3 discrete actions, but the "
+     "agent was trained on CartPole-v1, observing (4,) and taking 2 discrete actions; "
+     "evaluate it on an environment with the same spaces."),
     (["--video", "out.avi"], ".gif or .mp4"),
     (["--seed-index", "5"], "runs 0..1"),
 ])

@@ -277,7 +277,7 @@ def run_train(algo: str, options) -> dict:
         table.add_row(str(index), f"{value:.1f}")
     table.add_row("mean ± std",
                   f"{summary['eval_return_mean']:.1f} ± {summary['eval_return_std']:.1f}")
-    console = Console()
+    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
     console.print(table)
     console.print(
         f"compile {summary['compile_s']:.1f} s, train {summary['train_s']:.1f} s, "
@@ -416,7 +416,7 @@ def run_eval(config: Eval) -> dict:
     table.add_row(f"{report['return_mean']:.1f} ± {report['return_std']:.1f}",
                   f"{report['return_iqm']:.1f}", f"{min(returns):.1f}", f"{max(returns):.1f}",
                   f"{report['length_mean']:.1f}")
-    console = Console()
+    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
     console.print(table)
     written = f"wrote {out}"
     if "video" in report:
@@ -537,7 +537,7 @@ def run_compare(config: Compare) -> dict:
         table.add_row(label, str(row["runs"]), *(
             f"{row[n]['estimate']:.1f} [{row[n]['low']:.1f}, {row[n]['high']:.1f}]"
             for n in STATISTICS))
-    console = Console()
+    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
     console.print(table)
     if report["probability_of_improvement"]:
         pairs = Table(title="probability of improvement P(X > Y) over runs (95 % intervals)")
@@ -612,7 +612,7 @@ def run_export(config: Export) -> dict:
     written = export(config.run, config.out, episodes=config.episodes, video=config.video,
                      video_episodes=config.video_episodes, seed=config.seed,
                      overwrite=config.overwrite)
-    console = Console()
+    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
     report = written["eval"]
     console.print(f"wrote {config.out}: {', '.join(written['files'])}; {report['episodes']} "
                   f"episodes: {report['return_mean']:.1f} ± {report['return_std']:.1f}")
@@ -645,7 +645,7 @@ def run_solve(config: Solve) -> dict:
 
     from pgax import mdp
 
-    console = Console()
+    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
     with jax.enable_x64(True):
         corridor = mdp.short_corridor()
 
@@ -936,7 +936,7 @@ def run_tune(algo: str, options) -> dict:
                   sampler=options.sampler, pruner=options.pruner, out=out,
                   timeout=options.timeout, config=options.config,
                   progress=options.progress, vectorization=options.vectorization)
-    console = Console()
+    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
     if report["best_params"] is None:
         console.print(f"no trial completed; see {out / 'trials.csv'}")
         return report

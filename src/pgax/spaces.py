@@ -43,6 +43,19 @@ class ActionSpec:
         """A softmax policy over finitely many actions (Discrete or MultiDiscrete)."""
         return self.kind in ("discrete", "multi_discrete")
 
+    def describe(self) -> str:
+        """The space in words, for messages: "2 discrete actions", "a 3-vector in
+        [-1, 1]^3", "one of (3, 4) choices per part"."""
+        if self.kind == "discrete":
+            return f"{self.num_actions} discrete actions"
+        if self.kind == "multi_discrete":
+            return f"one of {self.nvec} choices per part"
+        if self.low and len(set(self.low)) == 1 and len(set(self.high)) == 1:
+            box = f"[{self.low[0]:g}, {self.high[0]:g}]^{self.action_dim}"
+        else:
+            box = f"the box {self.low} to {self.high}"
+        return f"a {self.action_dim}-vector in {box}"
+
     @property
     def parts(self) -> int:
         """Independent categorical parts of an action: len(nvec), else 1."""

@@ -110,10 +110,11 @@ def check_same_spaces(trained: TrainedAgent, agent, name: str) -> None:
     if (tuple(agent.observation_shape) != tuple(saved.observation_shape)
             or agent.action_spec != saved.action_spec):
         raise ConfigError(
-            f"{name} observes {tuple(agent.observation_shape)} and acts in "
-            f"{agent.action_spec.kind} {agent.action_spec}, but the agent was trained on "
-            f"{trained.env}, observing {tuple(saved.observation_shape)} and acting in "
-            f"{saved.action_spec}; evaluate it on an environment with the same spaces.")
+            f"{name} observes {tuple(agent.observation_shape)} and takes "
+            f"{agent.action_spec.describe()}, but the agent was trained on {trained.env}, "
+            f"observing {tuple(saved.observation_shape)} and taking "
+            f"{saved.action_spec.describe()}; evaluate it on an environment with the same "
+            "spaces.")
 
 
 def evaluate(trained: TrainedAgent, episodes: int = 16, env=None, greedy: bool = True,
