@@ -45,8 +45,9 @@ SHIPPED = [(env, algo) for env, algos in presets.environment_presets().items()
            for algo in algos if env in DOCUMENTED_RETURN]
 
 
-# Too slow for a test on two cores (1M MuJoCo steps, about 10 minutes a case): measured in
-# BENCHMARKS.md (benchmarks/results/mujoco_returns.json) instead.
+# Too slow for a test on two cores (1M MuJoCo steps, 4-11 minutes a case): measured in
+# BENCHMARKS.md (benchmarks/results/mujoco_returns.json for PPO, presets.json for A2C and
+# TRPO) instead; InvertedPendulum-v5 below is the MuJoCo learning test CI runs.
 MEASURED_IN_BENCHMARKS = {"HalfCheetah-v5", "Hopper-v5", "Walker2d-v5"}
 
 
