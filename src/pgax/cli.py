@@ -207,6 +207,14 @@ class TuneOptions:
     """print a line after every batch"""
 
 
+def plain_console():
+    """A Rich console that prints text as it is: paths and messages hold square brackets
+    ('pgax[video]', an --out of "run[1]") that Rich's markup would read as tags and drop."""
+    from rich.console import Console
+
+    return Console(markup=False)
+
+
 def train_out(algo: str, options) -> Path:
     """--out, or runs/ALGO-ENV."""
     default = Path("runs") / f"{algo}-{options.env.replace('/', '-').replace(':', '-')}"
@@ -239,7 +247,6 @@ def seeds_of(options) -> int:
 
 
 def run_train(algo: str, options) -> dict:
-    from rich.console import Console
     from rich.table import Table
 
     from pgax.api import train
@@ -277,7 +284,7 @@ def run_train(algo: str, options) -> dict:
         table.add_row(str(index), f"{value:.1f}")
     table.add_row("mean ± std",
                   f"{summary['eval_return_mean']:.1f} ± {summary['eval_return_std']:.1f}")
-    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
+    console = plain_console()
     console.print(table)
     console.print(
         f"compile {summary['compile_s']:.1f} s, train {summary['train_s']:.1f} s, "
@@ -396,7 +403,6 @@ class Eval:
 
 
 def run_eval(config: Eval) -> dict:
-    from rich.console import Console
     from rich.table import Table
 
     from pgax.api import evaluate
@@ -416,7 +422,7 @@ def run_eval(config: Eval) -> dict:
     table.add_row(f"{report['return_mean']:.1f} ± {report['return_std']:.1f}",
                   f"{report['return_iqm']:.1f}", f"{min(returns):.1f}", f"{max(returns):.1f}",
                   f"{report['length_mean']:.1f}")
-    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
+    console = plain_console()
     console.print(table)
     written = f"wrote {out}"
     if "video" in report:
@@ -519,7 +525,6 @@ class Compare:
 
 
 def run_compare(config: Compare) -> dict:
-    from rich.console import Console
     from rich.table import Table
 
     from pgax.api import check_output_directory
@@ -537,7 +542,7 @@ def run_compare(config: Compare) -> dict:
         table.add_row(label, str(row["runs"]), *(
             f"{row[n]['estimate']:.1f} [{row[n]['low']:.1f}, {row[n]['high']:.1f}]"
             for n in STATISTICS))
-    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
+    console = plain_console()
     console.print(table)
     if report["probability_of_improvement"]:
         pairs = Table(title="probability of improvement P(X > Y) over runs (95 % intervals)")
@@ -605,14 +610,13 @@ class Export:
 
 
 def run_export(config: Export) -> dict:
-    from rich.console import Console
 
     from pgax.export import export, push
 
     written = export(config.run, config.out, episodes=config.episodes, video=config.video,
                      video_episodes=config.video_episodes, seed=config.seed,
                      overwrite=config.overwrite)
-    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
+    console = plain_console()
     report = written["eval"]
     console.print(f"wrote {config.out}: {', '.join(written['files'])}; {report['episodes']} "
                   f"episodes: {report['return_mean']:.1f} ± {report['return_std']:.1f}")
@@ -640,12 +644,11 @@ def run_solve(config: Solve) -> dict:
     import jax.numpy as jnp
     import numpy as np
     import optax
-    from rich.console import Console
     from rich.table import Table
 
     from pgax import mdp
 
-    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
+    console = plain_console()
     with jax.enable_x64(True):
         corridor = mdp.short_corridor()
 
@@ -920,7 +923,6 @@ def parse_tune(argv: list[str]):
 
 
 def run_tune(algo: str, options) -> dict:
-    from rich.console import Console
     from rich.table import Table
 
     from pgax.tuning import default_out, tune
@@ -936,7 +938,7 @@ def run_tune(algo: str, options) -> dict:
                   sampler=options.sampler, pruner=options.pruner, out=out,
                   timeout=options.timeout, config=options.config,
                   progress=options.progress, vectorization=options.vectorization)
-    console = Console(markup=False)  # user text (paths, 'pgax[video]') printed as is
+    console = plain_console()
     if report["best_params"] is None:
         console.print(f"no trial completed; see {out / 'trials.csv'}")
         return report
