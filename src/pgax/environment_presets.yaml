@@ -18,10 +18,14 @@ Pendulum-v1:
     normalize_rewards: true
   # Found by `pgax tune a2c --env Pendulum-v1 --steps 1000000 --trials 24 --evals 5
   # --num-envs 16 --rollout-length 8 --normalize-observations --normalize-rewards` (trial 4
-  # of 24, −112 on its one seed); 3 seeds × 1M steps: −146.6 / −157.7 / −150.2 (the A2C
-  # defaults, 300k: −1334 / −1446 / −1471).
+  # of 24, −112 on its one seed), then given 2M steps with the step size annealed: at 1M
+  # steps, unannealed, learning took off between 500k and 900k and one seed in three fell
+  # back (−811.8 on an AVX-512 CPU), annealed over 1M two of six stayed near −700. 3 seeds ×
+  # 2M steps: −151 / −123 / −153; 12 seeds (4 base seeds) all between −112 and −205 (the
+  # A2C defaults, 300k: −1334 / −1446 / −1471).
   a2c:
-    steps: 1000000
+    steps: 2000000
+    anneal_lr: true
     num_envs: 16
     rollout_length: 8
     learning_rate: 0.0032646356775235226
