@@ -94,6 +94,9 @@ def test_a_background_load_that_fails_gives_none_and_shapes_are_compared_leaf_by
 
     assert programs.Background(fails).result() is None
     assert programs.Background(lambda x: x + 1, 2).result() == 3
+    with jax.enable_x64(True):  # the thread traces at the caller's precision
+        assert programs.Background(lambda: jnp.zeros(2).dtype).result() == jnp.float64
+    assert programs.Background(lambda: jnp.zeros(2).dtype).result() == jnp.float32
     tree = {"a": np.zeros((2, 3), np.float32), "b": (np.zeros(4, np.int32),)}
     assert programs.same_shapes(tree, jax.eval_shape(lambda t: t, tree))
     assert not programs.same_shapes(tree, {"a": np.zeros((2, 3), np.float32),

@@ -297,14 +297,22 @@ class Background:
     makes the result None (the caller then builds the program itself, which reports it)."""
 
     def __init__(self, fn, *args):
+        import jax
+
         self.args, self._result = args, None
-        self._thread = threading.Thread(target=self._run, args=(fn,), daemon=True,
+        # JAX's precision is a thread-local setting (`with jax.enable_x64(...)`): the thread
+        # traces under the caller's, or the program it loads would not fit the caller's state.
+        x64 = bool(jax.config.jax_enable_x64)
+        self._thread = threading.Thread(target=self._run, args=(fn, x64), daemon=True,
                                         name="pgax-program-load")
         self._thread.start()
 
-    def _run(self, fn):
+    def _run(self, fn, x64: bool):
+        import jax
+
         try:
-            self._result = fn(*self.args)
+            with jax.enable_x64(x64):
+                self._result = fn(*self.args)
         except Exception:
             self._result = None
 
