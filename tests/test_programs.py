@@ -2,7 +2,6 @@
 
 import functools
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -80,30 +79,7 @@ def test_a_fresh_process_loads_the_programs_from_disk_instead_of_tracing(fresh_p
         raise AssertionError("traced again instead of loading the saved program")
 
     monkeypatch.setattr(programs, "export_flat", no_export)
-    loaded = []  # the saved chunk, loaded on a thread while the initialisation loads and runs
-    result = programs.Background.result
-    monkeypatch.setattr(programs.Background, "result",
-                        lambda self: loaded.append(result(self)) or loaded[-1])
     _same_run(first, pgax.train("ppo", "CartPole-v1", **TINY))
-    assert len(loaded) == 1 and isinstance(loaded[0], programs.FlatProgram)
-
-
-def test_a_background_load_that_fails_gives_none_and_shapes_are_compared_leaf_by_leaf():
-    def fails():
-        raise RuntimeError("no such executable")
-
-    assert programs.Background(fails).result() is None
-    assert programs.Background(lambda x: x + 1, 2).result() == 3
-    with jax.enable_x64(True):  # the thread traces at the caller's precision
-        assert programs.Background(lambda: jnp.zeros(2).dtype).result() == jnp.float64
-    assert programs.Background(lambda: jnp.zeros(2).dtype).result() == jnp.float32
-    tree = {"a": np.zeros((2, 3), np.float32), "b": (np.zeros(4, np.int32),)}
-    assert programs.same_shapes(tree, jax.eval_shape(lambda t: t, tree))
-    assert not programs.same_shapes(tree, {"a": np.zeros((2, 3), np.float32),
-                                           "b": (np.zeros(5, np.int32),)})
-    assert not programs.same_shapes(tree, {"a": np.zeros((2, 3), np.float64),
-                                           "b": (np.zeros(4, np.int32),)})
-    assert not programs.same_shapes(tree, {"a": tree["a"], "b": [tree["b"][0]]})
 
 
 def test_a_damaged_saved_program_is_ignored_and_replaced(fresh_programs):

@@ -419,8 +419,6 @@ class CompiledTraining:
         if sharding is not None:
             keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
         self._exportable = runner.config.network.torso == "mlp" and self.program_key is not None
-        self._chunk_loading = None  # programs.Background of the saved chunk, if one is loading
-        self.eval_keys = eval_keys
         # The chunk as a function (MLP torsos), before jit: what is exported and inspected.
         self._chunk_function = over_runs(train_chunk, 2)
         if known is not None:
@@ -438,6 +436,7 @@ class CompiledTraining:
                     schedule.chunk)
         self._compiled_init = compiled_init
         state = compiled_init(keys, hyper)
+        self.eval_keys = eval_keys
         start = initial_params if initial_params is not None else reference_params
         if start is not None or reference_params is not None:
             agent_state = state.agent
@@ -463,14 +462,9 @@ class CompiledTraining:
         if self._exportable:
             saved = programs.load(self.program_key, "init")
             if saved is not None:
-                shapes = jax.eval_shape(init_jit, keys, hyper)
-                # The saved chunk is loaded on a thread meanwhile: loading an executable
-                # from XLA's cache is native work (0.25 s for CartPole PPO's chunk) that the
-                # initialisation's load and run need not wait for.
-                self._chunk_loading = programs.Background(
-                    self._saved_chunk_program, shapes, self.eval_keys)
+                out_tree = jax.tree.structure(jax.eval_shape(init_jit, keys, hyper))
                 program = _compiled_or_none(lambda: programs.compile_exported(
-                    saved[0], (keys, hyper), jax.tree.structure(shapes)))
+                    saved[0], (keys, hyper), out_tree))
                 if program is not None:
                     return program
 
@@ -485,30 +479,18 @@ class CompiledTraining:
                 return program
         return init_jit.lower(keys, hyper).compile()
 
-    def _saved_chunk_program(self, state, eval_keys):
-        """The chunk saved on disk compiled for arguments like (`state`, `eval_keys`), or
-        None where none is saved or it does not compile here."""
-        saved = programs.load(self.program_key, "chunk")
-        if saved is None:
-            return None
-        exported, header = saved
-        out_tree = jax.tree.structure((state, dict.fromkeys(header["metrics"], 0), 0))
-        return _compiled_or_none(lambda: programs.compile_exported(
-            exported, (state, eval_keys), out_tree, donate_first=True))
-
     def _chunk_program(self):
         """The compiled chunk from the disk cache, or exported and saved there; None where
         jax.export cannot serialise it."""
         args = (self.state, self.eval_keys)
-        loading, self._chunk_loading = self._chunk_loading, None
-        # Loaded on a thread for the state's shapes before the state existed: used only if
-        # the state turned out as predicted (it always should; a mismatch compiles anew).
-        program = loading.result() if loading is not None else None
-        if program is not None and programs.same_shapes(loading.args, args):
-            return program
-        program = self._saved_chunk_program(*args)
-        if program is not None:
-            return program
+        saved = programs.load(self.program_key, "chunk")
+        if saved is not None:
+            exported, header = saved
+            out_tree = jax.tree.structure((self.state, dict.fromkeys(header["metrics"], 0), 0))
+            program = _compiled_or_none(lambda: programs.compile_exported(
+                exported, args, out_tree, donate_first=True))
+            if program is not None:
+                return program
 
         def export():
             exported, out_tree = programs.export_flat(self._chunk_function, args,

@@ -22,9 +22,6 @@ serialisations (StableHLO in a flatbuffer; no pickle) under the SHA-256 of the k
 process with the same configuration deserialises them instead of tracing, and XLA's compiled
 executable comes from the compilation cache, so neither tracing nor compiling is repeated.
 A file that cannot be read back (corrupt, or from another jax) is ignored and replaced.
-Loading XLA's executable is native work (0.25 s for CartPole PPO's chunk), so the runner
-loads the saved chunk on a thread (`Background`) while the initialisation program loads and
-runs, and uses it only if the state came out with the shapes it was loaded for.
 """
 
 from __future__ import annotations
@@ -288,45 +285,3 @@ def compile_exported(exported, args: tuple, out_tree, donate_first: bool = False
     compiled = jax.jit(exported.call, donate_argnums=donated).lower(
         *jax.tree.leaves(args)).compile()
     return FlatProgram(compiled, out_tree)
-
-
-# ---- loading on a thread ----------------------------------------------------------------------
-
-class Background:
-    """`fn(*args)` running on a daemon thread; `result()` waits for it. An exception in `fn`
-    makes the result None (the caller then builds the program itself, which reports it)."""
-
-    def __init__(self, fn, *args):
-        import jax
-
-        self.args, self._result = args, None
-        # JAX's precision is a thread-local setting (`with jax.enable_x64(...)`): the thread
-        # traces under the caller's, or the program it loads would not fit the caller's state.
-        x64 = bool(jax.config.jax_enable_x64)
-        self._thread = threading.Thread(target=self._run, args=(fn, x64), daemon=True,
-                                        name="pgax-program-load")
-        self._thread.start()
-
-    def _run(self, fn, x64: bool):
-        import jax
-
-        try:
-            with jax.enable_x64(x64):
-                self._result = fn(*self.args)
-        except Exception:
-            self._result = None
-
-    def result(self):
-        self._thread.join()
-        return self._result
-
-
-def same_shapes(a, b) -> bool:
-    """Whether two argument trees have one structure and equal shapes and dtypes leaf by leaf
-    (arrays or jax.ShapeDtypeStruct)."""
-    import jax
-
-    if jax.tree.structure(a) != jax.tree.structure(b):
-        return False
-    return all(x.shape == y.shape and x.dtype == y.dtype
-               for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True))
