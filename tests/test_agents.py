@@ -602,6 +602,45 @@ def test_trpo_step_is_the_closed_form_natural_step_with_the_first_fraction_accep
     assert _natural_step_against_closed_form(1, entropy_coef=0.5) == 0
 
 
+def test_trpo_with_a_shared_torso_steps_the_head_and_its_kl_term_holds_the_policy():
+    # With a shared torso the trust-region step moves the policy head alone; the critic's
+    # epochs then train the torso, and β·KL(π_after ‖ π) keeps that from moving the policy.
+    from pgax.agents.trpo import natural_policy_step
+    from pgax.nets.networks import kl_divergence
+
+    def parts(params):
+        inner = params["params"]
+        return {k: np.concatenate([np.ravel(x) for x in jax.tree.leaves(inner[k])])
+                for k in ("actor_torso", "policy_head", "value_head")}
+
+    finals, drifts = {}, {}
+    for coef in (0.0, 1.0):
+        agent = _agent("trpo", shared_torso=True, num_envs=4, rollout_length=16, max_kl=0.01,
+                       epochs=10, minibatches=2, learning_rate=1e-2, torso_kl_coef=coef)
+        state = agent.init(jax.random.PRNGKey(0), 10)
+        obs, actions, old_log_probs, old, adv = _trpo_inputs(agent, state,
+                                                             jax.random.PRNGKey(3))
+        stepped, metrics = natural_policy_step(agent, state.params, obs, actions,
+                                               old_log_probs, old, adv)
+        before, moved = parts(state.params), parts(stepped)
+        assert float(metrics["trpo_accepted"]) == 1.0
+        np.testing.assert_array_equal(moved["actor_torso"], before["actor_torso"])
+        np.testing.assert_array_equal(moved["value_head"], before["value_head"])
+        assert np.abs(moved["policy_head"] - before["policy_head"]).max() > 1e-4
+        after_step = agent.policy_outputs(stepped, obs)[0]
+        assert 0 < float(jnp.mean(kl_divergence(agent.action_spec, old, after_step))) <= 0.0101
+        batch = _batch(jax.random.PRNGKey(3), agent, state, steps=16, envs_=4)
+        updated, _ = agent.update(state, batch, jax.random.PRNGKey(4))
+        finals[coef] = parts(updated.params)
+        assert np.abs(finals[coef]["actor_torso"] - before["actor_torso"]).max() > 1e-4
+        drifts[coef] = float(jnp.mean(kl_divergence(
+            agent.action_spec, after_step, agent.policy_outputs(updated.params, obs)[0])))
+    # β = 0: the critic's loss never reads the head, so the head is the step's own.
+    np.testing.assert_allclose(finals[0.0]["policy_head"], moved["policy_head"], atol=1e-7)
+    # Measured: KL(π_after ‖ π) 1.5e-3 with β = 0, 2.8e-4 with β = 1.
+    assert drifts[1.0] < 0.5 * drifts[0.0], drifts
+
+
 def test_trpo_refuses_a_fisher_subsample_larger_than_its_batch():
     with pytest.raises(ConfigError, match="fisher_subsample is 65, more than the 64 samples"):
         agents.make_config("trpo", num_envs=4, rollout_length=16, fisher_subsample=65)

@@ -22,6 +22,15 @@ def test_an_environments_own_settings_lie_over_its_familys_and_under_the_users()
             assert isinstance(fields.get("steps", 1), int)
 
 
+@pytest.mark.parametrize("algo", ["ppo", "a2c", "trpo"])
+def test_the_atari_familys_shared_torso_is_a_config_every_algorithm_takes(algo):
+    # Every algorithm the docs name for Atari builds from the family's settings as they are
+    # (TRPO with a shared torso steps the policy head and lets the critic train the torso).
+    chosen = presets.overrides_for("ALE/Pong-v5", algo, None, {})
+    config = pgax.agents.make_config(algo, **chosen)
+    assert config.network.torso == "nature_cnn" and config.network.shared_torso
+
+
 def test_an_environments_step_budget_is_the_default_steps():
     from pgax.cli import parse_train
 

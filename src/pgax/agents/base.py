@@ -370,8 +370,9 @@ class ActorCriticAgent(abc.ABC):
         return advantages, state
 
     def before_epochs(self, state: AgentState, whole: Minibatch):
-        """A step on the whole flat batch before the minibatch epochs (hook: TRPO)."""
-        return state, {}
+        """A step on the whole flat batch before the minibatch epochs (hook: TRPO); returns
+        (state, the batch the epochs read, metrics)."""
+        return state, whole, {}
 
     def after_epochs(self, state: AgentState, whole: Minibatch):
         """A rule applied after all epochs (hook: the adaptive KL coefficient)."""
@@ -442,7 +443,7 @@ class ActorCriticAgent(abc.ABC):
             state, metrics = sgd.sequence_epochs(self.gradient_step, state, whole,
                                                  batch.carries, key, self.config, unroll)
         else:
-            state, extra = self.before_epochs(state, whole)
+            state, whole, extra = self.before_epochs(state, whole)
             state, metrics = sgd.flat_epochs(self.gradient_step, state, whole, key,
                                              self.config, unroll)
         metrics = dict(jax.tree.map(jnp.mean, metrics), **extra)

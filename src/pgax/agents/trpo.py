@@ -18,7 +18,18 @@ average over samples, which a fifth of them estimates); the line search stops at
 fraction it accepts instead of evaluating all `line_search_steps` of them.
 
 The critic is regressed separately, by `epochs` × `minibatches` Adam steps on the value loss
-alone. Lecture 6: "careful updates", trust regions. Separate actor and critic torsos only.
+alone. Lecture 6: "careful updates", trust regions.
+
+With a shared torso (`shared_torso=True`, the Atari family's setting) the torso belongs to the
+critic: the trust-region step moves the policy head alone, on the torso's current features,
+and the critic's steps train the torso and the value head on
+
+    L_v + β · E_t[ KL(π_after(·|S_t) ‖ π(·|S_t)) ],
+
+where π_after is the policy just after the natural step, held constant, and β is
+`torso_kl_coef`. The KL term is Phasic Policy Gradient's behavioural-cloning loss (Cobbe et al.
+2021, arXiv 2009.04416, the auxiliary phase with β_clone = 1): without it the critic's steps
+would move the policy through the features it shares, outside the trust region.
 """
 
 from __future__ import annotations
@@ -39,6 +50,7 @@ from pgax.errors import ConfigError
 from pgax.nets.action_distributions import distribution_for
 
 ACTOR = ("actor_torso", "policy_head")
+HEAD_ONLY = ("policy_head",)  # a shared torso is the critic's
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,6 +82,9 @@ class TRPOConfig(AgentConfig):
     fisher_subsample: int = 1
     """Fisher-vector products on every k-th sample of the batch (1: all of it; OpenAI
     Baselines uses 5)"""
+    torso_kl_coef: float = 1.0
+    """β, with a shared torso: the weight of KL(π_after-step ‖ π) in the critic's loss, which
+    keeps the critic's steps on the torso from moving the policy (PPG's β_clone)"""
 
     SWEEPABLE: ClassVar[tuple[str, ...]] = ("learning_rate", "gamma", "gae_lambda",
                                             "value_coef")
@@ -84,15 +99,12 @@ class TRPOConfig(AgentConfig):
         check_count("line_search_steps", self.line_search_steps)
         check_count("fisher_subsample", self.fisher_subsample)
         check_non_negative("entropy_coef", self.entropy_coef)
+        check_non_negative("torso_kl_coef", self.torso_kl_coef)
         if self.fisher_subsample > self.num_envs * self.rollout_length:
             raise ConfigError(
                 f"fisher_subsample is {self.fisher_subsample}, more than the "
                 f"{self.num_envs * self.rollout_length} samples of a batch (num_envs × "
                 "rollout_length); use 1 (every sample) up to that.")
-        if self.network.shared_torso:
-            raise ConfigError(
-                "trpo takes a natural-gradient step on the actor alone and regresses the "
-                "critic apart; it needs shared_torso=False.")
 
 
 def conjugate_gradient(matvec, b, iterations: int):
@@ -116,11 +128,13 @@ def conjugate_gradient(matvec, b, iterations: int):
     return x
 
 
-def split_actor(params):
-    """(the actor's parameters — torso and policy head —, the rest)."""
+def split_actor(params, shared_torso: bool = False):
+    """(the parameters the trust-region step moves, the rest): the actor's torso and policy
+    head, or with a shared torso the policy head alone."""
     inner = params["params"]
-    actor = {k: inner[k] for k in ACTOR if k in inner}  # no torso entry for hidden_sizes=()
-    rest = {k: v for k, v in inner.items() if k not in ACTOR}
+    names = HEAD_ONLY if shared_torso else ACTOR
+    actor = {k: inner[k] for k in names if k in inner}  # no torso entry for hidden_sizes=()
+    rest = {k: v for k, v in inner.items() if k not in names}
     return actor, rest
 
 
@@ -133,7 +147,7 @@ def natural_policy_step(agent, params, observations, actions, old_log_probs, old
                         advantages):
     """TRPO's accepted actor step on one batch; returns (new params, metrics)."""
     config, dist = agent.config, distribution_for(agent.action_spec)
-    actor, rest = split_actor(params)
+    actor, rest = split_actor(params, config.network.shared_torso)
     flat_actor, unravel = ravel_pytree(actor)
 
     def outputs_of(flat, observations=observations):
@@ -209,16 +223,23 @@ class TRPOAgent(ActorCriticAgent):
         params, metrics = natural_policy_step(self, state.params, whole.observations,
                                               whole.actions, whole.log_probs,
                                               whole.policy_outputs, advantages)
-        return state._replace(params=params), metrics
+        if self.config.network.shared_torso:  # the critic's KL term holds π near π_after
+            stepped = self.policy_outputs(params, whole.observations)[0]
+            whole = whole._replace(policy_outputs=jax.lax.stop_gradient(stepped))
+        return state._replace(params=params), whole, metrics
 
     def loss_terms(self, outputs, values, state, minibatch, params):
-        """The critic's regression only: the actor moved by its trust-region step already."""
+        """The critic's regression (the actor moved by its trust-region step already), with a
+        shared torso plus β · KL(π_after ‖ π)."""
         s = terms.samples(self, outputs, values, minibatch, normalize_advantages=False)
         value_loss = terms.value_loss(s)
         entropies = terms.entropies(self, s)
+        divergence = terms.kl(self, s)
         policy_loss = jnp.zeros(())
         total = policy_loss + state.hyper["value_coef"] * value_loss
-        return total, terms.metrics(s, policy_loss, value_loss, entropies, terms.kl(self, s))
+        if self.config.network.shared_torso:
+            total = total + self.config.torso_kl_coef * divergence
+        return total, terms.metrics(s, policy_loss, value_loss, entropies, divergence)
 
 
 register("trpo", TRPOConfig, TRPOAgent,
