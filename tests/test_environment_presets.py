@@ -31,6 +31,21 @@ def test_the_atari_familys_shared_torso_is_a_config_every_algorithm_takes(algo):
     assert config.network.torso == "nature_cnn" and config.network.shared_torso
 
 
+def test_reinforces_rollouts_hold_the_longest_episode_of_minatar_and_mujoco():
+    # Monte-Carlo returns need whole episodes: with no flag, REINFORCE's 500-step rollouts
+    # were refused on these 1000-step time limits.
+    import gymnasium
+
+    from pgax.api import make_runner
+
+    config = pgax.agents.make_config(
+        "reinforce", **presets.overrides_for("Breakout-MinAtar", "reinforce", None, {}))
+    runner, _ = make_runner("reinforce", "Breakout-MinAtar", config)  # refused before
+    assert runner.agent.config.rollout_length == 1000
+    hopper = presets.overrides_for("Hopper-v5", "reinforce", None, {})["rollout_length"]
+    assert hopper == gymnasium.spec("Hopper-v5").max_episode_steps == 1000
+
+
 def test_an_environments_step_budget_is_the_default_steps():
     from pgax.cli import parse_train
 

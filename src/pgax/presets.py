@@ -29,7 +29,8 @@ and keep their own optimisation defaults, except A2C on Atari (16 envs × 5 step
 value coefficient 0.25; Mnih et al. 2016, SB3 zoo) and TRPO and A2C on MuJoCo (the SB3 zoo's:
 TRPO 2 envs × 1024 steps, δ 0.01, 25 conjugate-gradient iterations, damping 0.1, the critic by
 20 passes of Adam 1e-3; A2C 4 envs × 8 steps, RMSprop 9.6e-4 annealed, λ 0.9, value
-coefficient 0.4, raw advantages, σ starting at e^-2).
+coefficient 0.4, raw advantages, σ starting at e^-2), and REINFORCE on MuJoCo and MinAtar
+(1000-step rollouts, which hold those families' longest episodes).
 """
 
 from __future__ import annotations
@@ -90,6 +91,10 @@ _ALGORITHM[("mujoco", "a2c")] = {
     "hidden_sizes": (64, 64), "activation": "tanh", "shared_torso": False}
 _ALGORITHM[("mujoco", "ppo_kl")] = {k: v for k, v in _ALGORITHM[("mujoco", "ppo")].items()
                                  if k != "clip_eps"}
+# REINFORCE's rollouts must hold a whole episode (Monte-Carlo returns): MuJoCo's and MinAtar's
+# time limit is 1000 steps, twice REINFORCE's default rollout_length of 500.
+for _name in ("mujoco", "minatar"):
+    _ALGORITHM[(_name, "reinforce")] = {"rollout_length": 1000}
 
 
 def family(env) -> str:
