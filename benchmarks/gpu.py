@@ -35,8 +35,11 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-FULL = {"cartpole_steps": 500_000, "breakout_steps": 2_000_000, "pong_steps": 200_000}
-QUICK = {"cartpole_steps": 2_048, "breakout_steps": 16_384, "pong_steps": 2_048}  # 1–2 rollouts
+FULL = {"cartpole_steps": 500_000, "breakout_steps": 2_000_000, "pong_steps": 200_000,
+        "eval_episodes": 8}
+# 1–2 rollouts; one evaluation episode, since 8 greedy Pong episodes took most of the case
+QUICK = {"cartpole_steps": 2_048, "breakout_steps": 16_384, "pong_steps": 2_048,
+         "eval_episodes": 1}
 
 
 def versions() -> dict:
@@ -106,12 +109,13 @@ def run_case(name: str, out: Path, budget_end: float, build) -> dict:
     return record
 
 
-def train_case(algo: str, env: str, steps: int, seeds: int = 1, **overrides):
+def train_case(algo: str, env: str, steps: int, seeds: int = 1, eval_episodes: int = 8,
+               **overrides):
     def build():
         import pgax
 
         began = time.time()
-        run = pgax.train(algo, env, steps, seeds=seeds, evals=1, eval_episodes=8,
+        run = pgax.train(algo, env, steps, seeds=seeds, evals=1, eval_episodes=eval_episodes,
                          progress=False, **overrides)
         return {"algo": algo, "env": env, "seeds": seeds, "steps_per_seed": int(run.steps),
                 "overrides": overrides, "steps_per_s": float(run.steps_per_second),
@@ -145,11 +149,13 @@ def main(argv=None) -> int:
     records = []
     for seeds in (1, 8, 64, 512):
         records.append(run_case(f"cartpole-ppo-{seeds}", out, budget_end, train_case(
-            "ppo", "CartPole-v1", sizes["cartpole_steps"], seeds=seeds)))
+            "ppo", "CartPole-v1", sizes["cartpole_steps"], seeds=seeds,
+            eval_episodes=sizes["eval_episodes"])))
     records.append(run_case("breakout-minatar-ppo-256", out, budget_end, train_case(
-        "ppo", "Breakout-MinAtar", sizes["breakout_steps"], num_envs=256)))
+        "ppo", "Breakout-MinAtar", sizes["breakout_steps"], num_envs=256,
+        eval_episodes=sizes["eval_episodes"])))
     records.append(run_case("pong-envpool-ppo", out, budget_end, train_case(
-        "ppo", "envpool:Pong-v5", sizes["pong_steps"])))
+        "ppo", "envpool:Pong-v5", sizes["pong_steps"], eval_episodes=sizes["eval_episodes"])))
     (out / "gpu-host-ties.json").write_text(json.dumps(check, indent=2) + "\n")
     return 0
 
