@@ -109,7 +109,7 @@ def run_case(name: str, out: Path, budget_end: float, build) -> dict:
     return record
 
 
-def train_case(algo: str, env: str, steps: int, seeds: int = 1, eval_episodes: int = 8,
+def train_case(algo: str, env: str, steps: int, eval_episodes: int, seeds: int = 1,
                **overrides):
     def build():
         import pgax
