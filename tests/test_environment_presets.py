@@ -31,19 +31,40 @@ def test_the_atari_familys_shared_torso_is_a_config_every_algorithm_takes(algo):
     assert config.network.torso == "nature_cnn" and config.network.shared_torso
 
 
-def test_reinforces_rollouts_hold_the_longest_episode_of_minatar_and_mujoco():
+def test_reinforces_rollouts_are_sized_from_the_environments_time_limit():
     # Monte-Carlo returns need whole episodes: with no flag, REINFORCE's 500-step rollouts
-    # were refused on these 1000-step time limits.
+    # were refused on MinAtar's, MuJoCo's and bsuite Catch's 1000-step time limits.
     import gymnasium
 
     from pgax.api import make_runner
+    from pgax.errors import ConfigError
 
-    config = pgax.agents.make_config(
-        "reinforce", **presets.overrides_for("Breakout-MinAtar", "reinforce", None, {}))
-    runner, _ = make_runner("reinforce", "Breakout-MinAtar", config)  # refused before
-    assert runner.agent.config.rollout_length == 1000
+    for env in ("Breakout-MinAtar", "Catch-bsuite"):
+        config = pgax.agents.make_config(
+            "reinforce", **presets.overrides_for(env, "reinforce", None, {}))
+        runner, _ = make_runner("reinforce", env, config)  # refused before
+        assert runner.agent.config.rollout_length == 1000
     hopper = presets.overrides_for("Hopper-v5", "reinforce", None, {})["rollout_length"]
     assert hopper == gymnasium.spec("Hopper-v5").max_episode_steps == 1000
+    # Never shortened, never for an algorithm that bootstraps, never over the user's own.
+    assert "rollout_length" not in presets.overrides_for("Pendulum-v1", "reinforce", None, {})
+    assert "rollout_length" not in presets.overrides_for("MemoryChain", "reinforce", None, {})
+    assert "rollout_length" not in presets.overrides_for("Catch-bsuite", "a2c", None, {})
+    assert presets.overrides_for("Catch-bsuite", "reinforce", "none", {}) == {
+        "rollout_length": 1000}  # not a preset: the algorithm cannot run without it
+    mine = presets.overrides_for("Catch-bsuite", "reinforce", None, {"rollout_length": 20})
+    assert mine == {"rollout_length": 20}
+    with pytest.raises(ConfigError, match="set rollout_length >= 1000"):
+        make_runner("reinforce", "Catch-bsuite", pgax.agents.make_config("reinforce", **mine))
+
+
+def test_the_cli_records_the_sized_rollouts_and_keeps_the_users_flag():
+    from pgax.cli import parse_train
+
+    assert parse_train(["reinforce", "--env", "Catch-bsuite"])[1].config.rollout_length == 1000
+    flagged = parse_train(["reinforce", "--env", "Catch-bsuite", "--rollout-length", "1200"])
+    assert flagged[1].config.rollout_length == 1200
+    assert parse_train(["reinforce", "--env", "CartPole-v1"])[1].config.rollout_length == 500
 
 
 def test_an_environments_step_budget_is_the_default_steps():

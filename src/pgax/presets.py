@@ -29,12 +29,16 @@ and keep their own optimisation defaults, except A2C on Atari (16 envs × 5 step
 value coefficient 0.25; Mnih et al. 2016, SB3 zoo) and TRPO and A2C on MuJoCo (the SB3 zoo's:
 TRPO 2 envs × 1024 steps, δ 0.01, 25 conjugate-gradient iterations, damping 0.1, the critic by
 20 passes of Adam 1e-3; A2C 4 envs × 8 steps, RMSprop 9.6e-4 annealed, λ 0.9, value
-coefficient 0.4, raw advantages, σ starting at e^-2), and REINFORCE on MuJoCo and MinAtar
-(1000-step rollouts, which hold those families' longest episodes).
+coefficient 0.4, raw advantages, σ starting at e^-2).
+
+An algorithm whose rollouts must hold whole episodes (Monte-Carlo returns: REINFORCE) gets
+rollouts as long as the environment's time limit wherever its own are shorter and the user set
+no rollout_length (`whole_episode_rollouts`): 1000 steps on MuJoCo, MinAtar and bsuite's Catch.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 from pgax.env_ids import parse
@@ -91,10 +95,6 @@ _ALGORITHM[("mujoco", "a2c")] = {
     "hidden_sizes": (64, 64), "activation": "tanh", "shared_torso": False}
 _ALGORITHM[("mujoco", "ppo_kl")] = {k: v for k, v in _ALGORITHM[("mujoco", "ppo")].items()
                                  if k != "clip_eps"}
-# REINFORCE's rollouts must hold a whole episode (Monte-Carlo returns): MuJoCo's and MinAtar's
-# time limit is 1000 steps, twice REINFORCE's default rollout_length of 500.
-for _name in ("mujoco", "minatar"):
-    _ALGORITHM[(_name, "reinforce")] = {"rollout_length": 1000}
 
 
 def family(env) -> str:
@@ -166,4 +166,57 @@ def overrides_for(env, algo: str, name: str | None, overrides: dict) -> dict:
     if algo in algorithms():
         fields = set(fields_of(algo))
         chosen = {k: v for k, v in chosen.items() if k in fields}
-    return dict(chosen, **overrides)
+    chosen.update(overrides)
+    if "rollout_length" not in overrides:
+        chosen.update(whole_episode_rollouts(env, algo, chosen))
+    return chosen
+
+
+def whole_episode_rollouts(env, algo: str, chosen: dict) -> dict:
+    """{"rollout_length": L} where `algo` learns from whole episodes (its config's EPISODIC)
+    and its rollouts, as `chosen` sets them or by default, are shorter than `env`'s time limit
+    L; else {}. A Monte-Carlo return needs the episode's end inside the rollout, so a shorter
+    rollout would never learn from an episode that runs to the limit (the runner refuses it)."""
+    from pgax.agents import algorithms
+
+    known = algorithms().get(algo)
+    if known is None or not known.config.EPISODIC:
+        return {}
+    own = next(f.default for f in dataclasses.fields(known.config) if f.name == "rollout_length")
+    limit = episode_limit(env)
+    if limit is None or chosen.get("rollout_length", own) >= limit:
+        return {}
+    return {"rollout_length": limit}
+
+
+def episode_limit(env) -> int | None:
+    """The time limit of environment `env` in steps, where it can be read without making
+    host environments: a pgax or gymnax environment's `max_steps_in_episode`, a Gymnasium
+    id's registered `max_episode_steps`, an envpool task's; None for anything else (a factory,
+    an Atari game, an unknown id), where the runner's own check speaks."""
+    parsed = parse(env)
+    if parsed.source == "pair":
+        limit = getattr(env[1], "max_steps_in_episode", None)
+    elif parsed.source in ("pgax", "gymnax"):
+        from pgax import envs
+
+        limit = getattr(envs.make(parsed.name)[1], "max_steps_in_episode", None)
+    elif parsed.source == "gymnasium" and not parsed.name.startswith("ALE/"):
+        import gymnasium
+
+        spec = gymnasium.registry.get(parsed.name)
+        limit = None if spec is None else spec.max_episode_steps
+    elif parsed.source == "envpool":
+        try:
+            import envpool
+
+            limit = envpool.make_spec(parsed.name).config.max_episode_steps
+        except Exception:  # not installed, or no such task: the runner names either
+            limit = None
+    else:
+        limit = None
+    try:
+        limit = int(limit)
+    except (TypeError, ValueError, OverflowError):  # None, or an infinite limit
+        return None
+    return limit if limit > 0 else None

@@ -27,7 +27,8 @@ class ReinforceConfig(RecurrentAgentConfig):
     num_envs: int = 4
     rollout_length: int = 500
     """steps per environment in each rollout; must cover the episode limit (CartPole-v1,
-    Acrobot-v1: 500) so that every episode can end inside one"""
+    Acrobot-v1: 500) so that every episode can end inside one; left unset, pgax.train raises
+    it to a longer limit (pgax.presets.whole_episode_rollouts)"""
     epochs: int = 1
     minibatches: int = 1
     learning_rate: float = 5e-3
