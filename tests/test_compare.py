@@ -148,3 +148,6 @@ def test_pgax_compare_prints_the_across_task_table_and_refuses_a_bad_reference(t
                 cwd=tmp_path)
     assert bad.returncode == 2 and "not ENV=LOW:HIGH" in bad.stderr
     assert "Traceback" not in bad.stderr
+    nothing = _pgax("compare", "--out", "c3", cwd=tmp_path)  # it once wrote an empty table
+    assert nothing.returncode == 2 and "no run directories were given" in nothing.stderr
+    assert not (tmp_path / "c3").exists()

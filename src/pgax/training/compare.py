@@ -89,6 +89,9 @@ def improvement_interval(x, y, samples: int = 2_000, seed: int = 0,
 
 def load_groups(directories) -> dict[str, dict]:
     """{label: {"steps": [...], "curves": [runs][evals], "final": [runs]}} from run dirs."""
+    if not directories:
+        raise ConfigError("no run directories were given; name one or more directories that "
+                          "pgax train (or Run.save) wrote.")
     groups: dict[str, dict] = {}
     for directory in directories:
         path = Path(directory) / "results.json"
