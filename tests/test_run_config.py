@@ -79,3 +79,23 @@ def test_results_say_which_seed_and_sweep_value_each_run_had():
     rates = np.asarray(run.final_state.agent.hyper["learning_rate"])
     np.testing.assert_allclose(rates, [s["sweep"]["learning_rate"] for s in settings],
                                rtol=1e-6)
+
+
+def test_a_config_flag_after_the_algorithm_reads_the_file_as_if_it_came_first(tmp_path):
+    # `pgax train ppo --env CartPole-v1 --config F` was tyro's "Unrecognized options".
+    from pgax.cli import parse_train
+    from pgax.errors import ConfigError
+
+    path = tmp_path / "config.yaml"
+    path.write_text("algo: ppo\nenv: CartPole-v1\nsteps: 8192\nconfig: {learning_rate: 7.0e-4}\n")
+    first = parse_train(["--config", str(path), "--seeds", "2"])[1]
+    for argv in (["ppo", "--seeds", "2", "--config", str(path)],
+                 ["ppo", f"--config={path}", "--seeds", "2"],
+                 ["--seeds", "2", "--from", str(path)]):
+        algo, options = parse_train(argv)
+        assert algo == "ppo" and repr(options) == repr(first), argv  # (a class per parse: no ==)
+    assert first.config.learning_rate == 7e-4 and first.steps == 8192 and first.seeds == 2
+    with pytest.raises(ConfigError, match="is a run of ppo, but the command names a2c"):
+        parse_train(["a2c", "--config", str(path)])
+    with pytest.raises(ConfigError, match="--config needs a path"):
+        parse_train(["ppo", "--config"])

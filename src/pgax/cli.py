@@ -839,6 +839,25 @@ def _fields_of_command(command) -> list[str]:
     return names + list(NETWORK_FIELDS)
 
 
+def _run_file_first(argv: list[str]) -> tuple[str | None, list[str]]:
+    """(the algorithm named before it, `argv` with `--config FILE` / `--from DIR` moved to the
+    front): `pgax train ppo --env X --config F` is read as `pgax train --config F --env X`, the
+    algorithm then having to be the file's. `argv` unchanged, with None, without either flag."""
+    for i, arg in enumerate(argv):
+        flag, equals, value = arg.partition("=")
+        if flag not in ("--config", "--from"):
+            continue
+        if equals:
+            path, rest = value, argv[:i] + argv[i + 1:]
+        elif i + 1 < len(argv):
+            path, rest = argv[i + 1], argv[:i] + argv[i + 2:]
+        else:
+            raise ConfigError(f"{flag} needs a path: a config.yaml, or a run directory.")
+        named = rest[0] if rest and not rest[0].startswith("-") else None
+        return named, [flag, path, *(rest[1:] if named is not None else rest)]
+    return None, argv
+
+
 def parse_train(argv: list[str]):
     """(algo, options) of `pgax train ALGO ...`'s arguments `argv` (ALGO first), or of
     `pgax train --config FILE.yaml ...` / `--from RUN_DIR ...` (the file's run, under the
@@ -847,6 +866,7 @@ def parse_train(argv: list[str]):
     from pgax.agents import algorithms
 
     base = None
+    named, argv = _run_file_first(argv)
     if argv[:1] in (["--config"], ["--from"]):
         if len(argv) < 2:
             raise ConfigError(f"{argv[0]} needs a path: a config.yaml, or a run directory.")
@@ -857,6 +877,9 @@ def parse_train(argv: list[str]):
             raise ConfigError(f"{argv[1]} is a sweep over {', '.join(base['sweep'])}; the "
                               "command line runs one configuration, so repeat it from Python "
                               "with pgax.train(..., sweep=...).")
+        if named is not None and named != base["algo"]:
+            raise ConfigError(f"{argv[1]} is a run of {base['algo']}, but the command names "
+                              f"{named}; drop {named}, or give a config of {named}.")
         argv = [base["algo"], *argv[2:]]
     algo, rest = argv[0], argv[1:]
     if algo not in algorithms():
