@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from pgax import ConfigError
-from pgax.env_ids import GYMNAX_IDS, PGAX_IDS, EnvId, parse
+from pgax.env_ids import EPISODE_LIMITS, GYMNAX_IDS, PGAX_IDS, EnvId, parse
 
 
 def test_the_id_lists_equal_pgaxs_registry_and_the_installed_gymnaxs():
@@ -18,6 +18,18 @@ def test_the_id_lists_equal_pgaxs_registry_and_the_installed_gymnaxs():
 
     assert set(PGAX_IDS) == set(envs.REGISTRY) and len(PGAX_IDS) == len(envs.REGISTRY)
     assert list(GYMNAX_IDS) == list(gymnax.registered_envs)
+
+
+def test_the_episode_limits_are_the_environments_own():
+    from gymnax.environments.bsuite import mnist
+
+    from pgax import envs
+
+    assert list(EPISODE_LIMITS) == [*PGAX_IDS, *GYMNAX_IDS]
+    for env in EPISODE_LIMITS:
+        # MNISTBandit downloads MNIST when made: its params' class says the same.
+        params = mnist.EnvParams() if env == "MNISTBandit-bsuite" else envs.make(env)[1]
+        assert EPISODE_LIMITS[env] == params.max_steps_in_episode, env
 
 
 @pytest.mark.parametrize("env,source,name", [
@@ -92,3 +104,20 @@ print(json.dumps([found, "gymnax" in sys.modules, "jax" in sys.modules]))
     assert result.returncode == 0, result.stderr[-2000:]
     found = json.loads(result.stdout.strip().splitlines()[-1])
     assert found == [["gymnax", "gymnasium", "pgax"], False, False]
+
+
+def test_sizing_reinforces_rollouts_on_the_command_line_leaves_jax_unstarted():
+    # The CLI parses before it configures XLA (cores, flags): reading a gymnax time limit must
+    # not import gymnax or start JAX's backend.
+    script = """
+import json, sys
+from jax._src import xla_bridge
+from pgax.cli import parse_train
+options = parse_train(["reinforce", "--env", "Catch-bsuite"])[1]
+print(json.dumps([options.config.rollout_length, "gymnax" in sys.modules,
+                  xla_bridge.backends_are_initialized()]))
+"""
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads(result.stdout.strip().splitlines()[-1]) == [1000, False, False]

@@ -36,6 +36,25 @@ GYMNAX_IDS = ("CartPole-v1", "Pendulum-v1", "Acrobot-v1", "MountainCar-v0",
               "GaussianBandit-misc", "Reacher-misc", "Swimmer-misc", "Pong-misc",
               "FrozenLake-misc")
 
+# The time limit of each compiled id (its default params' max_steps_in_episode), read before
+# gymnax is imported or JAX starts: pgax.presets sizes whole-episode rollouts from it while the
+# command line is parsed. tests/test_env_ids.py keeps it in step with the environments.
+EPISODE_LIMITS = {
+    "GaussianBandit": 1, "ContextualBandit": 1, "ShortCorridor": 1000,
+    "ShortCorridor-observed": 1000, "AliasedGridworld": 100, "AliasedGridworld-observed": 100,
+    "RockPaperScissors": 1000, "RockPaperScissors-exploiter": 1000,
+    "RockPaperScissors-self_play": 1000, "ContinuousBandit": 1, "MemoryChain": 10,
+    "CartPole-v1": 500, "Pendulum-v1": 200, "Acrobot-v1": 500, "MountainCar-v0": 200,
+    "MountainCarContinuous-v0": 999, "Snake-misc": 1000, "Asterix-MinAtar": 1000,
+    "Breakout-MinAtar": 1000, "Freeway-MinAtar": 2500, "Seaquest-MinAtar": 1000,
+    "SpaceInvaders-MinAtar": 1000, "Catch-bsuite": 1000, "DeepSea-bsuite": 8,
+    "MemoryChain-bsuite": 1000, "UmbrellaChain-bsuite": 100, "DiscountingChain-bsuite": 100,
+    "MNISTBandit-bsuite": 1, "SimpleBandit-bsuite": 100, "FourRooms-misc": 500,
+    "MetaMaze-misc": 200, "PointRobot-misc": 100, "BernoulliBandit-misc": 100,
+    "GaussianBandit-misc": 100, "Reacher-misc": 100, "Swimmer-misc": 500, "Pong-misc": 1000,
+    "FrozenLake-misc": 100,
+}
+
 Source = Literal["pgax", "gymnax", "gymnasium", "envpool", "factory", "pair"]
 _ON_HOST = frozenset({"gymnasium", "envpool", "factory"})
 

@@ -191,16 +191,18 @@ def whole_episode_rollouts(env, algo: str, chosen: dict) -> dict:
 
 def episode_limit(env) -> int | None:
     """The time limit of environment `env` in steps, where it can be read without making
-    host environments: a pgax or gymnax environment's `max_steps_in_episode`, a Gymnasium
-    id's registered `max_episode_steps`, an envpool task's; None for anything else (a factory,
-    an Atari game, an unknown id), where the runner's own check speaks."""
+    environments or starting JAX (the command line asks before it configures XLA): a pgax or
+    gymnax id's (pgax.env_ids.EPISODE_LIMITS), an (env, params) pair's
+    `max_steps_in_episode`, a Gymnasium id's registered `max_episode_steps`, an envpool
+    task's; None for anything else (a factory, an Atari game, an id registered with gymnax at
+    run time), where the runner's own check speaks."""
+    from pgax.env_ids import EPISODE_LIMITS
+
     parsed = parse(env)
     if parsed.source == "pair":
         limit = getattr(env[1], "max_steps_in_episode", None)
     elif parsed.source in ("pgax", "gymnax"):
-        from pgax import envs
-
-        limit = getattr(envs.make(parsed.name)[1], "max_steps_in_episode", None)
+        limit = EPISODE_LIMITS.get(parsed.name)
     elif parsed.source == "gymnasium" and not parsed.name.startswith("ALE/"):
         import gymnasium
 
