@@ -998,8 +998,6 @@ commands:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `pgax` command; returns the process exit status."""
-    from pgax.agents import algorithms
-
     argv = list(sys.argv[1:] if argv is None else argv)
     algo, options, fields = None, None, ()
     use_reflowed_help()
@@ -1019,6 +1017,8 @@ def main(argv: list[str] | None = None) -> int:
 
             print(f"pgax {__version__}")
             return 0
+        if argv[:1] in (["train"], ["tune"]):
+            from pgax.agents import algorithms  # (JAX: not for `pgax --help` and the rest)
         if argv[:1] == ["train"]:
             if len(argv) >= 2 and argv[1] in ("-h", "--help"):
                 print(_train_help())
