@@ -240,6 +240,8 @@ def test_host_errors_name_the_problem():
     with pytest.raises(ConfigError, match="vectorization"):
         train("ppo", "gymnasium:CartPole-v1", 10_000, vectorization="threads",
               progress=False)
+    with pytest.raises(ConfigError, match="vectorization is 'gpu'"):  # compiled: it was ignored
+        train("ppo", "CartPole-v1", 10_000, vectorization="gpu", progress=False)
     with pytest.raises(ConfigError, match="compiled runner"):
         train("ppo", "gymnasium:CartPole-v1", 10_000, sweep={"learning_rate": [1e-3]},
               progress=False)

@@ -23,7 +23,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from pgax import env_ids, presets
+from pgax._checks import check_choice
 from pgax.agents import make_config, with_overrides
+from pgax.envs.host import VECTORIZATION
 from pgax.errors import ConfigError
 from pgax.training import callbacks as cb
 from pgax.training import setup
@@ -77,6 +79,9 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     """
     started = time.perf_counter()
     check_counts(seeds=seeds, evals=evals, eval_episodes=eval_episodes)
+    # Checked for every environment, though only host environments use it: a typo should not
+    # pass silently because this run happened to be compiled.
+    check_choice("vectorization", vectorization, VECTORIZATION)
     if stop_at_return is not None and (isinstance(stop_at_return, bool) or not isinstance(
             stop_at_return, int | float) or not math.isfinite(stop_at_return)):
         raise ConfigError(f"stop_at_return is {stop_at_return!r}; it must be a finite number "
