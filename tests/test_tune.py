@@ -54,6 +54,8 @@ def test_every_end_and_choice_is_checked_before_training():
         tuning.check_space(tuning.parse_space(["gamma=0.9,1.5"], config), config)
     assert set(tuning.default_space(config)) == {"learning_rate", "gamma", "gae_lambda",
                                                   "entropy_coef", "value_coef"}
+    with pytest.raises(ConfigError, match="vectorization is 'gpu'"):  # before any study
+        tuning.tune("ppo", "CartPole-v1", trials=1, steps=2048, vectorization="gpu")
 
 
 def test_a_batch_is_one_vmapped_program_and_writes_a_runnable_best_config(tmp_path):

@@ -366,10 +366,13 @@ def tune(algo: str, env, trials: int = 32, *, batch: int = 8, steps: int = 300_0
     (parse_space; default: default_space); `overrides` (or `config`) fix the rest, over
     `preset`. The study is kept in `out`/study.db and resumed from it. Returns what
     tune.json holds."""
+    from pgax._checks import check_choice
+    from pgax.envs.host import VECTORIZATION
     from pgax.training.setup import check_counts
 
     check_counts(trials=trials, batch=batch, steps=steps, seeds=seeds, evals=evals,
                  eval_episodes=eval_episodes)
+    check_choice("vectorization", vectorization, VECTORIZATION)
     if sampler not in ("tpe", "random"):
         raise ConfigError(f"sampler is {sampler!r}; choose tpe or random.")
     if pruner not in ("median", "none"):
