@@ -818,8 +818,10 @@ def _train_help() -> str:
     from pgax.agents import algorithms
 
     lines = ["usage: pgax train ALGO [--env ID] [--steps N] [--seeds K] [flags]",
-             "       pgax train --config FILE.yaml [flags]   (a run's config.yaml, flags over it)",
-             "       pgax train --from RUN_DIR [flags]       (repeat the run in RUN_DIR)", "",
+             "       pgax train [ALGO] --config FILE.yaml [flags]   (a run's config.yaml, "
+             "flags over it; ALGO, if named, must be the file's)",
+             "       pgax train [ALGO] --from RUN_DIR [flags]       (repeat the run in RUN_DIR)",
+             "",
              "Train a deep agent: on a JAX-native environment the whole loop is compiled and "
              "seeds are vmapped; on a Gymnasium/envpool environment only its stepping runs in "
              "Python. 'pgax train ALGO --help' lists ALGO's flags and their defaults.", "",
