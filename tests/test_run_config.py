@@ -99,3 +99,14 @@ def test_a_config_flag_after_the_algorithm_reads_the_file_as_if_it_came_first(tm
         parse_train(["a2c", "--config", str(path)])
     with pytest.raises(ConfigError, match="--config needs a path"):
         parse_train(["ppo", "--config"])
+
+
+def test_a_results_file_given_as_the_config_names_the_config_beside_it(tmp_path):
+    from pgax.cli import parse_train
+    from pgax.errors import ConfigError
+
+    (tmp_path / "config.yaml").write_text("algo: ppo\nenv: CartPole-v1\nconfig: {}\n")
+    (tmp_path / "results.json").write_text(
+        '{"algo": "ppo", "env": "CartPole-v1", "config": {}, "eval_curve": {}, "train_s": 1}')
+    with pytest.raises(ConfigError, match=r"a run's results, not its config; give .*config\.yaml"):
+        parse_train(["--config", str(tmp_path / "results.json")])
