@@ -868,10 +868,8 @@ def parse_train(argv: list[str]):
     from pgax.agents import algorithms
 
     base = None
-    named, argv = _run_file_first(argv)
+    named, argv = _run_file_first(argv)  # a path follows the flag, or it raised
     if argv[:1] in (["--config"], ["--from"]):
-        if len(argv) < 2:
-            raise ConfigError(f"{argv[0]} needs a path: a config.yaml, or a run directory.")
         from pgax.training.results import read_run_config
 
         base = read_run_config(argv[1])

@@ -203,7 +203,7 @@ def episode_limit(env) -> int | None:
         limit = getattr(env[1], "max_steps_in_episode", None)
     elif parsed.source in ("pgax", "gymnax"):
         limit = EPISODE_LIMITS.get(parsed.name)
-    elif parsed.source == "gymnasium" and not parsed.name.startswith("ALE/"):
+    elif parsed.source == "gymnasium":  # (an Atari id: not registered yet, or no limit)
         import gymnasium
 
         spec = gymnasium.registry.get(parsed.name)

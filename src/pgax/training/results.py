@@ -215,9 +215,9 @@ def read_run_config(path) -> dict:
         raise ConfigError(f"{path} names algo {algo!r}; it must be one of "
                           f"{', '.join(algorithms())}.")
     unknown = sorted(set(described) - {"pgax_version", "algo", "config", *RUN_CONFIG_KEYS})
-    if "eval_curve" in unknown and (Path(path).parent / "config.yaml").is_file():
+    if "eval_curve" in unknown and (path.parent / "config.yaml").is_file():
         raise ConfigError(f"{path} is a run's results, not its config; give "
-                          f"{Path(path).parent / 'config.yaml'}, or the run directory.")
+                          f"{path.parent / 'config.yaml'}, or the run directory.")
     if unknown:
         raise ConfigError(f"{path} has keys pgax does not know: {', '.join(unknown)}; allowed "
                           f"are algo, env, config, {', '.join(RUN_CONFIG_KEYS[1:])}.")
