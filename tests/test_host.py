@@ -286,6 +286,30 @@ def test_mujoco_ppo_smoke_run_uses_the_preset_and_stays_in_bounds(tmp_path):
     assert np.all(actions <= 1.0) and envs.step(actions).rewards.shape == (1,)
 
 
+def test_a_mujoco_warning_is_printed_once_and_the_handler_restored():
+    """Gymnasium's HalfCheetah model makes MuJoCo warn at every load; pgax's environments
+    print it once per process, and leave MuJoCo's own handler in place afterwards."""
+    script = textwrap.dedent("""
+        import gymnasium, mujoco
+        from pgax.envs.host import gymnasium_factory
+        make = gymnasium_factory("HalfCheetah-v5")
+        for _ in range(3):
+            make().close()
+        assert mujoco.get_mju_user_warning() is None
+        for _ in range(2):
+            gymnasium.make("HalfCheetah-v5").close()
+    """)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            timeout=300)
+    assert result.returncode == 0, result.stderr
+    output = result.stdout + result.stderr
+    unrouted = output.count("WARNING: compiler attribute")
+    if unrouted == 0:
+        pytest.skip("this MuJoCo no longer warns about Gymnasium's HalfCheetah model")
+    assert unrouted == 2  # MuJoCo's own handler is back: every raw load warns
+    assert output.count("MuJoCo warning (shown once)") == 1
+
+
 def test_envpool_next_step_resets_become_invalid_steps():
     pytest.importorskip("envpool")
     envs = make_host("envpool:CartPole-v1", 2, seed=0)

@@ -20,8 +20,10 @@ the undiscounted sums of the environment's own rewards; an Atari game reports it
 from __future__ import annotations
 
 import abc
+import contextlib
 import dataclasses
 import math
+import sys
 from collections.abc import Callable
 
 import numpy as np
@@ -319,6 +321,36 @@ def _register_atari():
     gym.register_envs(ale_py)
 
 
+_mujoco_warnings_shown: set[str] = set()
+
+
+def _show_mujoco_warning_once(message: str) -> None:
+    if message not in _mujoco_warnings_shown:
+        _mujoco_warnings_shown.add(message)
+        print(f"MuJoCo warning (shown once): {message}", file=sys.stderr)
+
+
+@contextlib.contextmanager
+def mujoco_warnings_once(entry_point: str):
+    """While a MuJoCo model loads, each of MuJoCo's warnings is printed once per process.
+
+    MuJoCo prints its compiler's warnings at every model load, and a run loads one model per
+    environment: Gymnasium's HalfCheetah model uses `settotalmass`, which MuJoCo 4 deprecates,
+    so a 3-seed HalfCheetah run printed the same warning about fifty times. Environments that
+    are not MuJoCo's are left alone (and MuJoCo is not imported for them)."""
+    if "mujoco" not in entry_point:
+        yield
+        return
+    import mujoco
+
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(_show_mujoco_warning_once)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
 def gymnasium_factory(name: str, atari_preprocessing: bool = True,
                       render_mode: str | None = None) -> Callable[[], object]:
     """A function that makes one Gymnasium environment `name` (flattened observations; Atari
@@ -336,7 +368,9 @@ def gymnasium_factory(name: str, atari_preprocessing: bool = True,
             from pgax.envs.atari import make_atari
 
             return make_atari(name, render_mode=render_mode)
-        env = gym.make(name, render_mode=render_mode)
+        entry = str(gym.spec(name).entry_point) if name in gym.registry else ""
+        with mujoco_warnings_once(entry):
+            env = gym.make(name, render_mode=render_mode)
         if not isinstance(env.observation_space, gym.spaces.Box):
             env = gym.wrappers.FlattenObservation(env)
         return env
