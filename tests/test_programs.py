@@ -2,6 +2,7 @@
 
 import functools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -116,3 +117,27 @@ def test_classes_defined_in_functions_or_changed_at_run_time_are_not_confused():
     finally:
         _Scaled.scale = 1.0
     assert programs.program_key(_Scaled()) == before
+
+
+@pytest.mark.parametrize("seeds,points,split,lanes", [(3, 2, 1, 8), (1, 1, 2, 2), (3, 1, 1, 3)])
+def test_the_keys_of_a_run_are_those_made_call_by_call(seeds, points, split, lanes):
+    """One program makes a training call's keys (so that a fresh process lowers one, not
+    ten); they must be the keys the runner made with one JAX call at a time."""
+    from pgax.runners import devices
+    from pgax.runners.compiled import host_key, run_keys
+
+    for seed in (0, 7, 2**31, 2**33 + 5, -3):
+        np.testing.assert_array_equal(host_key(seed), np.asarray(jax.random.PRNGKey(seed)))
+    keys, eval_keys, per_chunk = run_keys(host_key(3), host_key(4), seeds, points, split,
+                                          lanes, 5)
+    expected = jnp.tile(jax.random.split(jax.random.PRNGKey(3), seeds), (points, 1))
+    expected = devices.pad_runs(jnp.repeat(expected, split, axis=0), lanes)
+    expected_eval = devices.pad_runs(jax.random.split(jax.random.PRNGKey(4), seeds * points),
+                                     lanes)
+    np.testing.assert_array_equal(keys, expected)
+    np.testing.assert_array_equal(eval_keys, expected_eval)
+    assert per_chunk.shape == (5, lanes, 2)
+    for index in range(5):
+        np.testing.assert_array_equal(
+            per_chunk[index],
+            jax.vmap(jax.random.fold_in, in_axes=(0, None))(expected_eval, index))

@@ -23,6 +23,7 @@ rollout cheap on a CPU, where every XLA op costs microseconds whatever its size:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import NamedTuple
 
@@ -279,6 +280,37 @@ def _map_environment_axis(per_environment, shared, state: RunnerState) -> Runner
         for name, value in state._asdict().items()})
 
 
+def host_key(seed: int) -> np.ndarray:
+    """`jax.random.PRNGKey(seed)`, made on the host: with the default threefry2x32 keys and
+    32-bit integers it is [0, seed mod 2³²]. Nothing is compiled for it, where the JAX call
+    is one more small program to lower and load in a fresh process."""
+    if jax.config.jax_default_prng_impl != "threefry2x32" or jax.config.jax_enable_x64:
+        return np.asarray(jax.random.PRNGKey(seed))
+    return np.array([0, seed & 0xFFFFFFFF], np.uint32)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5, 6))
+def _run_keys(key, eval_key, seeds: int, points: int, split: int, lanes: int, chunks: int):
+    keys = jnp.tile(jax.random.split(key, seeds), (points, 1))
+    if split > 1:
+        keys = jnp.repeat(keys, split, axis=0)
+    eval_keys = jax.random.split(eval_key, seeds * points)
+    keys, eval_keys = devices.pad_runs(keys, lanes), devices.pad_runs(eval_keys, lanes)
+    per_chunk = jax.vmap(lambda index: jax.vmap(jax.random.fold_in, in_axes=(0, None))(
+        eval_keys, index))(jnp.arange(chunks))
+    return keys, eval_keys, per_chunk
+
+
+def run_keys(key, eval_key, seeds: int, points: int, split: int, lanes: int, chunks: int):
+    """(initialisation keys [lanes, 2], evaluation keys [lanes, 2], the evaluation keys of
+    every chunk [chunks, lanes, 2] as NumPy) for `seeds` seeds at each of `points` sweep
+    points, each run's key repeated over its `split` device shares, padded to `lanes`: one
+    program, where computing them call by call lowered and loaded about ten small ones
+    before a fresh process's first step."""
+    keys, eval_keys, per_chunk = _run_keys(key, eval_key, seeds, points, split, lanes, chunks)
+    return keys, eval_keys, np.asarray(per_chunk)
+
+
 def check_fits(params, template, name: str) -> None:
     """ConfigError unless `params` has the structure and shapes of the network's `template`."""
     from pgax.errors import ConfigError
@@ -357,8 +389,7 @@ class CompiledTraining:
 
         check_rollouts_fit(points * seeds, runner.config, math.prod(
             envs.observation_shape(runner.env, runner.env_params)))
-        keys = jnp.tile(jax.random.split(jax.random.PRNGKey(seed), seeds), (points, 1))
-        hyper = {name: jnp.repeat(jnp.asarray(values, jnp.float32), seeds)
+        hyper = {name: np.repeat(np.asarray(values, np.float32), seeds)
                  for name, values in sweep.items()}
         iterations = schedule.iterations
         # A single run may be split over the devices, each stepping its share of the
@@ -372,7 +403,7 @@ class CompiledTraining:
                 runner, agent=dataclasses.replace(runner.agent, config=local_config))
             # The same key in every lane: the same parameters; runner.init folds each
             # device's index into its environments' keys.
-            keys, hyper = jax.tree.map(lambda x: jnp.repeat(x, split, axis=0), (keys, hyper))
+            hyper = {name: np.repeat(values, split) for name, values in hyper.items()}
 
         def init(keys, hyper):
             # lax.map, not vmap: a vmapped orthogonal initialiser becomes a batched LAPACK
@@ -395,9 +426,9 @@ class CompiledTraining:
         # (its results dropped), so that every core works: 3 CartPole PPO seeds on 2 cores
         # ran at 162k steps/s on one device, 4 at 404k on two.
         self.lanes = lanes = split if split > 1 else devices.lanes(runs)
-        eval_keys = jax.random.split(jax.random.PRNGKey(seed + 1), runs)
-        keys, hyper, eval_keys = jax.tree.map(lambda x: devices.pad_runs(x, lanes),
-                                              (keys, hyper, eval_keys))
+        keys, eval_keys, self._eval_key_table = run_keys(
+            host_key(seed), host_key(seed + 1), seeds, points, split, lanes, schedule.chunks)
+        hyper = {name: devices.pad_runs(values, lanes) for name, values in hyper.items()}
         self.sharding = sharding = devices.run_sharding(lanes)
 
         def over_runs(fn, inputs: int):
@@ -520,7 +551,9 @@ class CompiledTraining:
             programs.store(self.program_key, (self._compiled_init, self.step_chunk))
 
     def train_and_evaluate(self, index: int, report=None):
-        keys_now = jax.vmap(jax.random.fold_in, in_axes=(0, None))(self.eval_keys, index)
+        keys_now = self._eval_key_table[index]
+        if self.sharding is not None:
+            keys_now = jax.device_put(keys_now, self.sharding)
         self.state, metrics, returns = self.step_chunk(self.state, keys_now)
         runs = self.runs
         metrics = {k: np.asarray(v).T[:, :runs] for k, v in metrics.items()}  # [chunk, runs]

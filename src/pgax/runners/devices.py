@@ -56,9 +56,10 @@ MIN_SPLIT_MINIBATCH = 256
 
 
 def pad_runs(x, count: int):
-    """x [runs, ...] with its last run repeated up to `count` runs."""
+    """x [runs, ...] with its last run repeated up to `count` runs (NumPy stays NumPy)."""
     extra = count - x.shape[0]
-    return x if extra == 0 else jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)])
+    xp = np if isinstance(x, np.ndarray) else jnp
+    return x if extra == 0 else xp.concatenate([x, xp.repeat(x[-1:], extra, axis=0)])
 
 
 def run_sharding(runs: int):
