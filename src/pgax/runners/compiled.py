@@ -401,8 +401,8 @@ class CompiledTraining:
                                                num_envs=runner.config.num_envs // split)
             runner = dataclasses.replace(
                 runner, agent=dataclasses.replace(runner.agent, config=local_config))
-            # The same key in every lane: the same parameters; runner.init folds each
-            # device's index into its environments' keys.
+            # run_keys gives every share the run's key, so the same parameters; runner.init
+            # folds each device's index into its environments' keys.
             hyper = {name: np.repeat(values, split) for name, values in hyper.items()}
 
         def init(keys, hyper):
