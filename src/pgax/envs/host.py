@@ -338,11 +338,15 @@ def mujoco_warnings_once(entry_point: str):
     environment: Gymnasium's HalfCheetah model uses `settotalmass`, which MuJoCo 4 deprecates,
     so a 3-seed HalfCheetah run printed the same warning about fifty times. Environments that
     are not MuJoCo's are left alone (and MuJoCo is not imported for them)."""
-    if "mujoco" not in entry_point:
+    mujoco = None
+    if "mujoco" in entry_point:
+        try:
+            import mujoco
+        except ImportError:  # gym.make then raises, and pgax names the extra to install
+            mujoco = None
+    if mujoco is None:
         yield
         return
-    import mujoco
-
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(_show_mujoco_warning_once)
     try:
