@@ -73,7 +73,11 @@ def check_environment(make, steps: int = 2_000, seed: int = 0) -> list[Finding]:
 def _gymnasium_checker(env, record):
     from gymnasium.utils.env_checker import check_env
 
-    with warnings.catch_warnings(record=True) as caught:
+    from pgax.envs.host import mujoco_warnings_once
+
+    # The checker makes the environment again, so MuJoCo would warn again.
+    with warnings.catch_warnings(record=True) as caught, \
+            mujoco_warnings_once(type(env.unwrapped).__module__):
         warnings.simplefilter("always")
         try:
             check_env(env.unwrapped, skip_render_check=True)

@@ -333,6 +333,8 @@ def _show_mujoco_warning_once(message: str) -> None:
 @contextlib.contextmanager
 def mujoco_warnings_once(entry_point: str):
     """While a MuJoCo model loads, each of MuJoCo's warnings is printed once per process.
+    `entry_point` is where the environment comes from (its Gymnasium entry point or module):
+    MuJoCo's handler is set only when it names MuJoCo.
 
     MuJoCo prints its compiler's warnings at every model load, and a run loads one model per
     environment: Gymnasium's HalfCheetah model uses `settotalmass`, which MuJoCo 4 deprecates,
