@@ -90,7 +90,22 @@ def test_pgax_eval_writes_eval_json_and_a_gif_of_the_episodes(saved_run, tmp_pat
     # (the GIF writer folds identical consecutive frames into one)
     assert video["frames"] // 2 < len(frames) <= video["frames"]
     assert frames[0].shape[-1] in (3, 4)
+    # Gymnasium draws CartPole at 600 × 400 and 50 frames a second: the GIF is shrunk to
+    # 300 × 200 and plays in real time.
+    assert frames[0].shape[:2] == (200, 300) and video["fps"] == 50
     assert not list(tmp_path.glob(".*partial*"))  # written atomically, nothing left over
+
+
+def test_a_gif_frame_is_shrunk_by_a_whole_factor_to_block_means():
+    from pgax.training.evaluation import shrink_for_gif
+
+    frame = np.zeros((481, 480, 3), np.uint8)
+    frame[:2, :2] = [[[10, 0, 0], [20, 0, 0]], [[30, 0, 0], [41, 0, 0]]]
+    small = shrink_for_gif(frame)
+    assert small.shape == (240, 240, 3) and small.dtype == np.uint8  # the odd row dropped
+    assert small[0, 0].tolist() == [25, 0, 0] and small[1:, 1:].max() == 0  # 101 / 4 rounded
+    pong = np.ones((210, 160, 3), np.uint8)
+    assert shrink_for_gif(pong) is pong  # narrow enough already
 
 
 def test_a_mujoco_agent_is_filmed_off_screen(tmp_path):

@@ -163,10 +163,30 @@ def _host_episodes(trained, agent_state, env, episodes, greedy, seed):
         runner.envs.close()
 
 
+GIF_WIDTH = 320  # GIF frames wider than this are shrunk (MuJoCo draws 480 × 480)
+
+
+def shrink_for_gif(frame: np.ndarray) -> np.ndarray:
+    """`frame` shrunk by the smallest whole factor that makes it at most GIF_WIDTH wide, each
+    pixel the mean of its block. A GIF stores every frame's pixels with at most LZW's
+    compression, so 1000 frames of HalfCheetah at 480 × 480 made a 30 MB file."""
+    factor = -(-frame.shape[1] // GIF_WIDTH)
+    if factor == 1:
+        return frame
+    height, width = (frame.shape[0] // factor) * factor, (frame.shape[1] // factor) * factor
+    blocks = frame[:height, :width].reshape(height // factor, factor, width // factor, factor,
+                                             *frame.shape[2:])
+    return blocks.mean(axis=(1, 3)).round().astype(frame.dtype)
+
+
 def record_video(trained: TrainedAgent, path, env=None, episodes: int = 1,
-                 greedy: bool = True, run: int = 0, seed: int = 0, fps: int = 30) -> dict:
+                 greedy: bool = True, run: int = 0, seed: int = 0,
+                 fps: float | None = None) -> dict:
     """Render `episodes` episodes of run `run` to `path` (.gif, or .mp4 with imageio's ffmpeg
-    plugin) with Gymnasium's environment of the same id; returns their returns and frames."""
+    plugin) with Gymnasium's environment of the same id; returns their returns and frames.
+    Played at `fps` frames per second, by default the environment's own `render_fps` (real
+    time) or 30. GIF frames are shrunk to at most GIF_WIDTH pixels wide; an .mp4 keeps them
+    whole and is far smaller for long episodes."""
     from pathlib import Path
 
     from pgax.envs.host import ActionMap, gymnasium_factory, gymnasium_id_known
@@ -231,6 +251,7 @@ def record_video(trained: TrainedAgent, path, env=None, episodes: int = 1,
                 frames.append(environment.render())
                 total, done, step = total + float(reward), terminated or truncated, step + 1
             returns.append(total)
+        fps = float(fps or environment.metadata.get("render_fps") or 30)
     finally:
         environment.close()
     if path.suffix.lower() == ".mp4":
@@ -245,7 +266,8 @@ def record_video(trained: TrainedAgent, path, env=None, episodes: int = 1,
     temporary = path.with_name(f".{path.stem}.partial{path.suffix}")
     try:
         if path.suffix.lower() == ".gif":
-            imageio.mimsave(temporary, frames, format="GIF", duration=1000 / fps, loop=0)
+            imageio.mimsave(temporary, [shrink_for_gif(frame) for frame in frames],
+                            format="GIF", duration=1000 / fps, loop=0)
         else:
             with warnings.catch_warnings():  # ffmpeg is a subprocess: fork, then exec at once
                 warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called",
@@ -257,7 +279,7 @@ def record_video(trained: TrainedAgent, path, env=None, episodes: int = 1,
     finally:
         temporary.unlink(missing_ok=True)
     return {"video": str(path), "episodes": episodes, "returns": returns,
-            "frames": len(frames)}
+            "frames": len(frames), "fps": fps}
 
 
 def _raw_policy(agent, greedy: bool):
