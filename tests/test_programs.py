@@ -1,6 +1,10 @@
 """Compiled programs reused: in the process (no re-tracing) and across processes (on disk)."""
 
 import functools
+import json
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -73,14 +77,48 @@ def test_a_fresh_process_loads_the_programs_from_disk_instead_of_tracing(fresh_p
                                                                          monkeypatch):
     first = pgax.train("ppo", "CartPole-v1", **TINY)
     saved = sorted(p.name.split("-")[1] for p in (fresh_programs / "pgax-programs").iterdir())
-    assert saved == ["chunk.jaxexport", "init.jaxexport"]
+    assert saved == ["chunk.jaxexport", "init.jaxexport", "start"]
     programs.clear()  # what a new process starts with
 
     def no_export(*args, **kwargs):
         raise AssertionError("traced again instead of loading the saved program")
 
+    loaded = []
+    load = programs.load
     monkeypatch.setattr(programs, "export_flat", no_export)
+    monkeypatch.setattr(programs, "load", lambda key, name: loaded.append(name) or load(key, name))
     _same_run(first, pgax.train("ppo", "CartPole-v1", **TINY))
+    # The seed's starting point was saved too, so the initialisation is not even loaded.
+    assert loaded == ["chunk"]
+
+    programs.clear()  # another seed has no saved start: its initialisation is loaded and run
+    other_seed = pgax.train("ppo", "CartPole-v1", seed=7, **TINY)
+    assert loaded == ["chunk", "init", "chunk"]
+    monkeypatch.undo()
+    programs.clear()
+    cold = fresh_programs / "cold"
+    monkeypatch.setattr(programs, "directory", lambda: cold)
+    _same_run(other_seed, pgax.train("ppo", "CartPole-v1", seed=7, **TINY))
+
+
+def test_a_pytree_structure_is_written_as_json_and_read_back():
+    run = pgax.train("ppo", "CartPole-v1", **dict(TINY, steps=256, evals=1))
+    structure = jax.tree.structure(run.final_state)
+    text = json.dumps(programs.structure_to_json(structure))
+    assert programs.structure_from_json(json.loads(text)) == structure
+    assert "RunnerState" in text and "ScaleByAdamState" in text
+    plain = jax.tree.structure({"a": None, "b": (1, [2, None]), "c": {}})
+    assert programs.structure_from_json(json.loads(json.dumps(
+        programs.structure_to_json(plain)))) == plain
+
+    # A class is only looked up among modules already imported: the file imports nothing.
+    foreign = json.loads(text)
+    foreign["class"] = ["a_module_nobody_imported", "RunnerState"]
+    with pytest.raises(ValueError, match="not imported"):
+        programs.structure_from_json(foreign)
+    with pytest.raises(programs.Undescribable):  # auxiliary data that is not plain values
+        programs.structure_to_json(jax.tree.structure(
+            jax.tree_util.Partial(functools.partial(abs))))
 
 
 def test_a_damaged_saved_program_is_ignored_and_replaced(fresh_programs):
@@ -93,7 +131,7 @@ def test_a_damaged_saved_program_is_ignored_and_replaced(fresh_programs):
     programs.clear()
     _same_run(first, pgax.train("ppo", "CartPole-v1", **TINY))
     for path in folder.iterdir():  # rewritten whole
-        assert path.read_bytes().startswith(programs.MAGIC)
+        assert path.read_bytes().startswith((programs.MAGIC, programs.TREE_MAGIC))
         assert b"\xff" * 64 not in path.read_bytes()
 
 
@@ -141,3 +179,31 @@ def test_the_keys_of_a_run_are_those_made_call_by_call(seeds, points, split, lan
         np.testing.assert_array_equal(
             per_chunk[index],
             jax.vmap(jax.random.fold_in, in_axes=(0, None))(expected_eval, index))
+
+
+_FRESH_PROCESS = """
+import json, sys
+import pgax
+pgax.process.configure()  # what the CLI does: the on-disk caches, seaborn deferred
+run = pgax.train("ppo", "CartPole-v1", steps=2048, seeds=2, evals=2, progress=False,
+                 num_envs=4, rollout_length=32, minibatches=2, epochs=1)
+print(json.dumps({"returns": run.eval_returns.tolist(), "scipy": "scipy.linalg" in sys.modules}))
+"""
+
+
+def test_a_warm_fresh_process_neither_initialises_nor_loads_lapack(tmp_path):
+    """The second process starts from the saved starting point and chunk: the same returns,
+    and SciPy's linalg (which jax imports to initialise LAPACK for any exported call) is not
+    imported, since the chunk calls no LAPACK routine and the QR's initialisation is not run."""
+    env = dict(os.environ, PGAX_CACHE_DIR=str(tmp_path))
+
+    def fresh():
+        done = subprocess.run([sys.executable, "-c", _FRESH_PROCESS], capture_output=True,
+                              text=True, env=env, timeout=300)
+        assert done.returncode == 0, done.stderr[-2000:]
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    cold, warm = fresh(), fresh()
+    assert cold["scipy"]  # the cold process ran the orthogonal initialiser's QR
+    assert not warm["scipy"]
+    assert warm["returns"] == cold["returns"]

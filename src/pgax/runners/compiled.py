@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import math
 from typing import NamedTuple
 
@@ -426,8 +427,6 @@ class CompiledTraining:
         # (its results dropped), so that every core works: 3 CartPole PPO seeds on 2 cores
         # ran at 162k steps/s on one device, 4 at 404k on two.
         self.lanes = lanes = split if split > 1 else devices.lanes(runs)
-        keys, eval_keys, self._eval_key_table = run_keys(
-            host_key(seed), host_key(seed + 1), seeds, points, split, lanes, schedule.chunks)
         hyper = {name: devices.pad_runs(values, lanes) for name, values in hyper.items()}
         self.sharding = sharding = devices.run_sharding(lanes)
 
@@ -447,15 +446,13 @@ class CompiledTraining:
             None if sharding is None else [d.id for d in sharding.mesh.devices.flat],
             sorted(hyper), reference_params is not None, split)
         known = programs.lookup(self.program_key)
-        if sharding is not None:
-            keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
         self._exportable = runner.config.network.torso == "mlp" and self.program_key is not None
         # The chunk as a function (MLP torsos), before jit: what is exported and inspected.
         self._chunk_function = over_runs(train_chunk, 2)
         if known is not None:
             compiled_init, self.step_chunk = known
         else:
-            compiled_init = self._init_program(init, keys, hyper)
+            compiled_init = None
             if runner.config.network.torso == "mlp":
                 self.step_chunk = jax.jit(self._chunk_function, donate_argnums=0,
                                           **devices.jit_kwargs(sharding, 2))
@@ -465,8 +462,32 @@ class CompiledTraining:
                             **devices.jit_kwargs(sharding, 1)),
                     jax.jit(over_runs(evaluate, 2), **devices.jit_kwargs(sharding, 2)),
                     schedule.chunk)
+        # The starting point (initial state and evaluation keys) of this seed and these swept
+        # values, kept on disk beside the programs: a fresh process with a warm cache then
+        # loads neither the key program nor the initialisation program (nor traces the
+        # latter to learn the state's structure), about 0.4 s of its start.
+        start_name = "start-" + hashlib.sha256(repr(programs.describe(
+            (seed, seeds, points, schedule.chunks, hyper))).encode()).hexdigest()[:16]
+        saved_start = programs.load_arrays(self.program_key, start_name) \
+            if self._exportable else None
+        if saved_start is not None:
+            state, eval_keys, self._eval_key_table = saved_start
+            state, eval_keys = jax.device_put((state, eval_keys), sharding)
+        else:
+            keys, eval_keys, self._eval_key_table = run_keys(
+                host_key(seed), host_key(seed + 1), seeds, points, split, lanes,
+                schedule.chunks)
+            if sharding is not None:
+                keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
+            if compiled_init is None:
+                compiled_init = self._init_program(init, keys, hyper)
+            state = compiled_init(keys, hyper)
+            if self._exportable:
+                programs.save_arrays(self.program_key, start_name,
+                                     (state, eval_keys, self._eval_key_table))
+        if known is not None and known[0] is None and compiled_init is not None:
+            programs.store(self.program_key, (compiled_init, self.step_chunk))
         self._compiled_init = compiled_init
-        state = compiled_init(keys, hyper)
         self.eval_keys = eval_keys
         start = initial_params if initial_params is not None else reference_params
         if start is not None or reference_params is not None:
@@ -519,7 +540,8 @@ class CompiledTraining:
             exported, header = saved
             out_tree = jax.tree.structure((self.state, dict.fromkeys(header["metrics"], 0), 0))
             program = _compiled_or_none(lambda: programs.compile_exported(
-                exported, args, out_tree, donate_first=True))
+                exported, args, out_tree, donate_first=True,
+                needs_lapack=header.get("lapack", True)))
             if program is not None:
                 return program
 
@@ -529,7 +551,8 @@ class CompiledTraining:
             program = programs.compile_exported(exported, args, out_tree, donate_first=True)
             _, metrics, _ = jax.tree.unflatten(out_tree, range(out_tree.num_leaves))
             if all(isinstance(v, int) for v in metrics.values()):  # a flat dict of arrays
-                programs.save(self.program_key, "chunk", exported, {"metrics": sorted(metrics)})
+                programs.save(self.program_key, "chunk", exported, {
+                    "metrics": sorted(metrics), "lapack": programs.uses_lapack(exported)})
             return program
 
         return _compiled_or_none(export)

@@ -22,14 +22,21 @@ serialisations (StableHLO in a flatbuffer; no pickle) under the SHA-256 of the k
 process with the same configuration deserialises them instead of tracing, and XLA's compiled
 executable comes from the compilation cache, so neither tracing nor compiling is repeated.
 A file that cannot be read back (corrupt, or from another jax) is ignored and replaced.
+
+Beside the programs, each run's starting point (its initial state and evaluation keys, for
+one seed and set of swept values) is kept as plain arrays with its pytree structure in JSON
+(`save_arrays`), so a fresh process repeating a run neither loads nor runs the
+initialisation program, nor traces it to learn the state's structure.
 """
 
 from __future__ import annotations
 
 import collections
+import contextlib
 import functools
 import hashlib
 import json
+import math
 import os
 import struct
 import sys
@@ -193,12 +200,31 @@ def directory() -> Path | None:
     return Path(base) / "pgax-programs" if base else None
 
 
-def path_of(key, name: str) -> Path | None:
+def path_of(key, name: str, suffix: str = ".jaxexport") -> Path | None:
     folder = directory()
     if key is None or folder is None:
         return None
     digest = hashlib.sha256(repr(key).encode()).hexdigest()[:32]
-    return folder / f"{digest}-{name}.jaxexport"
+    return folder / f"{digest}-{name}{suffix}"
+
+
+def _write_framed(path: Path, magic: bytes, header: bytes, payload: bytes) -> None:
+    """magic, the header's length, the header and the payload, written beside `path` and
+    renamed over it, so a reader never sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    partial.write_bytes(magic + struct.pack("<Q", len(header)) + header + payload)
+    os.replace(partial, path)
+
+
+def _read_framed(path: Path, magic: bytes) -> tuple[dict, bytes]:
+    """(JSON header, payload) of a file `_write_framed` wrote; ValueError for another file."""
+    data = path.read_bytes()
+    if not data.startswith(magic):
+        raise ValueError(f"{path} does not start with {magic!r}")
+    offset = len(magic) + 8
+    (length,) = struct.unpack("<Q", data[len(magic):offset])
+    return json.loads(data[offset:offset + length]), data[offset + length:]
 
 
 def save(key, name: str, exported, header: dict) -> None:
@@ -210,10 +236,7 @@ def save(key, name: str, exported, header: dict) -> None:
     try:
         blob = bytes(exported.serialize())
         text = json.dumps(header).encode()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
-        partial.write_bytes(MAGIC + struct.pack("<Q", len(text)) + text + blob)
-        os.replace(partial, path)
+        _write_framed(path, MAGIC, text, blob)
     except (OSError, ValueError, TypeError, ImportError):  # ImportError: no flatbuffers
         return
 
@@ -226,14 +249,121 @@ def load(key, name: str):
     try:
         from jax import export
 
-        data = path.read_bytes()
-        if not data.startswith(MAGIC):
-            return None
-        offset = len(MAGIC) + 8
-        (length,) = struct.unpack("<Q", data[len(MAGIC):offset])
-        header = json.loads(data[offset:offset + length])
-        return export.deserialize(bytearray(data[offset + length:])), header
+        header, payload = _read_framed(path, MAGIC)
+        return export.deserialize(bytearray(payload)), header
     except Exception:  # any damage means: trace again, and overwrite the file
+        return None
+
+
+# ---- arrays on disk: a run's starting point ---------------------------------------------------
+
+TREE_MAGIC = b"pgax-arrays-1\n"
+MAX_TREE_BYTES = 4 << 20  # bigger starting points (many seeds, wide networks) are recomputed
+
+
+def _encode_aux(value):
+    """A pytree node's auxiliary data as JSON (tuples tagged, since JSON has only lists), or
+    Undescribable for anything but plain values."""
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    if isinstance(value, tuple):
+        return {"tuple": [_encode_aux(v) for v in value]}
+    if isinstance(value, list):
+        return [_encode_aux(v) for v in value]
+    raise Undescribable(repr(value))
+
+
+def _decode_aux(value):
+    if isinstance(value, dict):
+        return tuple(_decode_aux(v) for v in value["tuple"])
+    if isinstance(value, list):
+        return [_decode_aux(v) for v in value]
+    return value
+
+
+def structure_to_json(treedef):
+    """A pytree structure as JSON: each node its class (module and qualified name), its
+    auxiliary data and its children; a leaf None. jax's own `serialize_using_proto` refuses
+    user-defined nodes (NamedTuples, dataclasses), and pickle is not used."""
+    node = treedef.node_data()
+    if node is None:
+        return None
+    kind, aux = node
+    if "<locals>" in kind.__qualname__:
+        raise Undescribable(f"{kind.__qualname__} is defined inside a function")
+    return {"class": [kind.__module__, kind.__qualname__], "aux": _encode_aux(aux),
+            "children": [structure_to_json(child) for child in treedef.children()]}
+
+
+def structure_from_json(data):
+    """The structure `structure_to_json` wrote. Classes are looked up among the modules
+    already imported, never imported from the file, so reading one runs no code it names."""
+    from jax.tree_util import PyTreeDef, default_registry
+
+    if data is None:
+        return PyTreeDef.from_node_data_and_children(default_registry, None, [])
+    module_name, qualname = data["class"]
+    kind = sys.modules.get(module_name)
+    if kind is None:
+        raise ValueError(f"module {module_name} is not imported")
+    if (module_name, qualname) == ("builtins", "NoneType"):  # None: a node with no leaves
+        kind = type(None)
+    else:
+        for part in qualname.split("."):
+            kind = getattr(kind, part)
+    if not isinstance(kind, type):
+        raise ValueError(f"{module_name}.{qualname} is not a class")
+    children = [structure_from_json(child) for child in data["children"]]
+    return PyTreeDef.from_node_data_and_children(
+        default_registry, (kind, _decode_aux(data["aux"])), children)
+
+
+def save_arrays(key, name: str, tree) -> None:
+    """Write the arrays of `tree` with its structure, atomically, for `load_arrays`. Skipped
+    for trees that cannot be described (a class defined in a function, an array that is not
+    plain numbers) or over MAX_TREE_BYTES, and where the cache cannot be written."""
+    import jax
+
+    path = path_of(key, name, ".arrays")
+    if path is None:
+        return
+    try:
+        leaves, treedef = jax.tree.flatten(tree)
+        arrays = [np.asarray(leaf) for leaf in leaves]
+        if sum(a.nbytes for a in arrays) > MAX_TREE_BYTES or any(
+                a.dtype.kind not in "biuf" for a in arrays):
+            return
+        payload = b"".join(np.ascontiguousarray(a).tobytes() for a in arrays)
+        header = json.dumps({"structure": structure_to_json(treedef),
+                             "arrays": [[a.dtype.str, list(a.shape)] for a in arrays],
+                             "sha256": hashlib.sha256(payload).hexdigest()}).encode()
+        _write_framed(path, TREE_MAGIC, header, payload)
+    except (OSError, ValueError, TypeError, Undescribable):
+        return
+
+
+def load_arrays(key, name: str):
+    """The tree `save_arrays` wrote under `key` and `name` (NumPy leaves), or None if absent,
+    damaged (its arrays' SHA-256 differs), unreadable or of classes this process does not
+    have."""
+    path = path_of(key, name, ".arrays")
+    if path is None or not path.is_file():
+        return None
+    try:
+        header, payload = _read_framed(path, TREE_MAGIC)
+        if hashlib.sha256(payload).hexdigest() != header["sha256"]:
+            return None  # damaged: a starting point must be exactly the one computed
+        leaves, offset = [], 0
+        for dtype, shape in header["arrays"]:
+            array = np.frombuffer(payload, np.dtype(dtype), math.prod(shape), offset)
+            offset += array.nbytes
+            # A copy of its own, aligned and writable: the state is donated to the chunk,
+            # and XLA must never write into the bytes read from the file.
+            leaves.append(array.reshape(shape).copy())
+        if offset != len(payload):
+            return None
+        return structure_from_json(header["structure"]).unflatten(leaves)
+    except Exception:  # any damage means: compute it again, and overwrite the file
         return None
 
 
@@ -276,12 +406,48 @@ def export_flat(fn, args: tuple, sharding=None, donate_first: bool = False):
     return exported, out_trees[0]
 
 
-def compile_exported(exported, args: tuple, out_tree, donate_first: bool = False) -> FlatProgram:
+def uses_lapack(exported) -> bool:
+    """Whether the exported program calls LAPACK (a QR, a Cholesky: custom calls whose
+    targets jaxlib names lapack_*)."""
+    return "lapack_" in exported.mlir_module()
+
+
+_lowering_lock = threading.Lock()
+
+
+@contextlib.contextmanager
+def _lapack_left_alone(needs_lapack: bool):
+    """While lowering a call of an exported program, jax initialises LAPACK for the CPU
+    whatever the program calls, and that imports SciPy's linalg: about 0.17 s of a fresh
+    process, for a training chunk that calls no LAPACK routine. For such a program the
+    initialisation is skipped; a program that does call LAPACK (the orthogonal
+    initialiser's QR), or a jax without this hook, initialises it as before. Lowerings of
+    exported programs take one lock, so no other thread lowers one meanwhile."""
+    try:
+        from jax._src.export import _export
+    except ImportError:  # pragma: no cover - jax's layout changed: initialise as before
+        _export = None
+    original = getattr(_export, "_ensure_backends_initialized", None)
+    with _lowering_lock:
+        if needs_lapack or original is None:
+            yield
+            return
+        _export._ensure_backends_initialized = lambda platforms: None
+        try:
+            yield
+        finally:
+            _export._ensure_backends_initialized = original
+
+
+def compile_exported(exported, args: tuple, out_tree, donate_first: bool = False,
+                     needs_lapack: bool = True) -> FlatProgram:
     """`exported` compiled for arguments like `args` (XLA's compilation cache answers when
-    the same program was compiled before, in any process)."""
+    the same program was compiled before, in any process). `needs_lapack=False` says the
+    program calls no LAPACK routine (`uses_lapack`), so it need not be initialised."""
     import jax
 
     donated = tuple(range(len(jax.tree.leaves(args[0])))) if donate_first else ()
-    compiled = jax.jit(exported.call, donate_argnums=donated).lower(
-        *jax.tree.leaves(args)).compile()
+    with _lapack_left_alone(needs_lapack):
+        compiled = jax.jit(exported.call, donate_argnums=donated).lower(
+            *jax.tree.leaves(args)).compile()
     return FlatProgram(compiled, out_tree)
