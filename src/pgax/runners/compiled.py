@@ -468,8 +468,10 @@ class CompiledTraining:
         # latter to learn the state's structure), about 0.4 s of its start.
         start_name = "start-" + hashlib.sha256(repr(programs.describe(
             (seed, seeds, points, schedule.chunks, hyper))).encode()).hexdigest()[:16]
-        saved_start = programs.load_arrays(self.program_key, start_name) \
-            if self._exportable else None
+        # Within a process the initialisation program is at hand and runs in milliseconds,
+        # so the file is read only where that program would have to be loaded.
+        read_start = self._exportable and compiled_init is None
+        saved_start = programs.load_arrays(self.program_key, start_name) if read_start else None
         if saved_start is not None:
             state, eval_keys, self._eval_key_table = saved_start
             state, eval_keys = jax.device_put((state, eval_keys), sharding)
@@ -482,7 +484,9 @@ class CompiledTraining:
             if compiled_init is None:
                 compiled_init = self._init_program(init, keys, hyper)
             state = compiled_init(keys, hyper)
-            if self._exportable:
+            kept = programs.path_of(self.program_key, start_name, ".arrays")
+            # Written when it was read and missing or damaged, or never seen in this process.
+            if read_start or (self._exportable and kept is not None and not kept.exists()):
                 programs.save_arrays(self.program_key, start_name,
                                      (state, eval_keys, self._eval_key_table))
         if known is not None and known[0] is None and compiled_init is not None:
