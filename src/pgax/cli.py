@@ -390,7 +390,8 @@ class Eval:
     seed: int = 0
     """seed of the episodes (and of the sampled actions)"""
     video: Path | None = None
-    """also render episodes to this .gif or .mp4 file (mp4: pip install 'pgax[video]')"""
+    """also render episodes, in real time, to this .gif (frames shrunk to at most 320 px
+    wide) or .mp4 file (mp4: pip install 'pgax[video]')"""
     video_episodes: int = 1
     """episodes in the video"""
     out: Path | None = None
