@@ -91,6 +91,24 @@ SHIPPED = [(env, algo) for env, algos in presets.environment_presets().items()
 
 
 SEEDS_IN_CI = {"Breakout-MinAtar": 1}
+# The dearest cases stop at the first evaluation at which every seed has reached the
+# documented return, which proves the preset gets there within its budget; where their runs end
+# (three seeds, the whole budget) is benchmarks/presets.py's table in BENCHMARKS.md.
+STOP_WHEN_REACHED = {"Breakout-MinAtar", "MountainCar-v0"}
+
+
+class StopOnceEverySeedReaches(pgax.training.Callback):
+    """Ends the run at the first evaluation whose every seed's mean return is >= threshold."""
+
+    order = -100
+
+    def __init__(self, threshold: float):
+        self.threshold = threshold
+
+    def on_evaluation(self, event) -> None:
+        if event.returns.mean(axis=-1).min() >= self.threshold:
+            event.stop()
+
 
 # Too slow for a test on two cores (1M MuJoCo steps, 4-11 minutes a case): measured in
 # BENCHMARKS.md (benchmarks/results/mujoco_returns.json for PPO, presets.json for A2C and
@@ -109,10 +127,15 @@ def test_no_flags_reach_the_documented_return(env, algo):
     # What `pgax train ALGO --env ID` runs with no other flag: 3 seeds, the preset's steps.
     # On Breakout-MinAtar one seed: three took 186 s against 66 s alone here (a CNN on one
     # core; 400 s each in a loaded CI run). The three-seed figures are benchmarks/presets.py's
-    # (BENCHMARKS.md); this seed (split from key 0 alone) reached 24.1 with PPO, 17.6 with A2C.
+    # (BENCHMARKS.md); this seed (split from key 0 alone) ended at 24.1 with PPO and 17.6 with
+    # A2C, and first reached 10 after 122,880 of 409,600 and 400,640 of 1M steps (2026-12-22).
+    # MountainCar's three seeds were all at -130 or above after 200k of 1M steps (PPO, TRPO).
     seeds = SEEDS_IN_CI.get(env, 3)
-    run = pgax.train(algo, env, presets.steps_for(env, algo), seeds=seeds, progress=False)
-    assert min(run.eval_return_per_seed) >= DOCUMENTED_RETURN[env], run.eval_return_per_seed
+    threshold = DOCUMENTED_RETURN[env]
+    stop = [StopOnceEverySeedReaches(threshold)] if env in STOP_WHEN_REACHED else []
+    run = pgax.train(algo, env, presets.steps_for(env, algo), seeds=seeds, progress=False,
+                     callbacks=stop)
+    assert min(run.eval_return_per_seed) >= threshold, (run.eval_steps, run.eval_return_per_seed)
 
 
 @pytest.mark.parametrize("algo, expected", [
