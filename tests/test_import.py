@@ -95,6 +95,8 @@ print(json.dumps({"applied": applied, "flags": os.environ.get("XLA_FLAGS", ""),
     cores = len(os.sched_getaffinity(0))
     assert "--xla_backend_optimization_level=1" in found["flags"]
     assert f"--xla_force_host_platform_device_count={cores}" in found["flags"]
+    from pgax._xla import has_avx512  # 512-bit vectors exactly where the CPU has them
+    assert ("--xla_cpu_prefer_vector_width=512" in found["flags"]) == has_avx512()
     assert found["devices"] == cores
     assert found["cache_dir"] == str(tmp_path / "xla") == found["applied"]["compilation_cache"]
     assert found["min_compile_s"] == 0

@@ -8,6 +8,13 @@ Importing this module changes nothing; `pgax.process.configure` (or `use_cores`)
 - `--xla_force_host_platform_device_count=N` (N = usable cores): the CPU appears as N devices.
   `pgax.train` spreads vmapped seeds over them, and each device runs its share on its own
   thread: 8 seeds of CartPole PPO ran 1.8× faster on 2 cores. One run still uses one device.
+- `--xla_cpu_prefer_vector_width=512`, on a CPU with AVX-512 only: XLA's CPU backend asks
+  LLVM for 256-bit vectors by default, and the elementwise fusions of a small network's
+  update are a third of its time. The same chunk compiled both ways in one process and timed
+  alternately (benchmarks/xla_flag_ab.py, BENCHMARKS.md): CartPole PPO 2–4 % faster for one
+  seed, 1.5 % for 8 vmapped seeds, A2C 1.8 %, Pendulum PPO 1 %; a MinAtar CNN and a
+  host-runner update of 64-sample minibatches unchanged. Never slower; results differ from
+  256-bit code in the last bits (the rounding of vectorised reductions), as between CPUs.
 
 Set PGAX_XLA_FLAGS to replace these defaults ("" keeps XLA's own); flags already present in
 XLA_FLAGS win. Nothing changes when JAX's backend is already running, because XLA reads its
@@ -56,11 +63,24 @@ def requested_cores() -> int | None:
     return cores
 
 
+@functools.cache
+def has_avx512() -> bool:
+    """Whether this CPU has AVX-512 (its foundation, avx512f), as Linux reports it."""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as cpuinfo:
+            return any(line.startswith("flags") and " avx512f" in line for line in cpuinfo)
+    except OSError:
+        return False
+
+
 def default_flags(cores: int | None = None) -> str:
     """pgax's XLA flags for a backend on `cores` cores (default: every usable one)."""
     cores = min(usable_cores() or 1, cores or usable_cores() or 1)
-    return (f"--xla_backend_optimization_level=1 "
-            f"--xla_force_host_platform_device_count={cores}")
+    flags = ["--xla_backend_optimization_level=1",
+             f"--xla_force_host_platform_device_count={cores}"]
+    if has_avx512():
+        flags.append("--xla_cpu_prefer_vector_width=512")
+    return " ".join(flags)
 
 
 def apply_default_flags(cores: int | None = None) -> str:

@@ -36,13 +36,15 @@ def configure(cores: int | None = None, xla_flags: bool = True,
     use, only when the backend starts. When the backend is running already, the flag and core
     part is skipped with a warning (once per process); the rest still applies.
 
-    - `xla_flags=True` adds two flags to XLA_FLAGS (flags already there win;
-      PGAX_XLA_FLAGS replaces pgax's two, and PGAX_XLA_FLAGS="" keeps XLA's own):
+    - `xla_flags=True` adds pgax's flags to XLA_FLAGS (flags already there win;
+      PGAX_XLA_FLAGS replaces pgax's, and PGAX_XLA_FLAGS="" keeps XLA's own):
       `--xla_backend_optimization_level=1`, LLVM's cheaper pipeline, with which compiling
       PPO's training chunk takes ~35 % less time and the program runs as fast (compiling is
       most of a short run's wall clock); and `--xla_force_host_platform_device_count=N`, one
       CPU device per usable core (or per core of `cores`), over which `pgax.train` spreads
-      vmapped seeds: 8 CartPole PPO seeds ran 1.8× faster on 2 cores.
+      vmapped seeds: 8 CartPole PPO seeds ran 1.8× faster on 2 cores; on a CPU with AVX-512,
+      `--xla_cpu_prefer_vector_width=512` as well (512-bit vectors in XLA's own loops: PPO
+      and A2C on CartPole 1.5–4 % faster, pgax._xla).
     - `cores=N` starts JAX's backend now with the process allowed on N cores, then gives every
       thread its cores back (environments and worker processes keep them all). One core is
       faster for an MLP agent that runs one program at a time, because XLA then runs a
