@@ -68,7 +68,8 @@ def has_avx512() -> bool:
     """Whether this CPU has AVX-512 (its foundation, avx512f), as Linux reports it."""
     try:
         with open("/proc/cpuinfo", encoding="ascii", errors="replace") as cpuinfo:
-            return any(line.startswith("flags") and " avx512f" in line for line in cpuinfo)
+            return any(line.startswith("flags") and "avx512f" in line.split()
+                       for line in cpuinfo)
     except OSError:
         return False
 
