@@ -1,5 +1,7 @@
-"""One XLA compiler option against another, in one process: the same training chunk compiled
-each way and timed alternately, round after round.
+"""Time XLA compiler options against each other inside one process.
+
+The same training chunk is compiled each way and the programs are timed alternately, round
+after round.
 
     python benchmarks/xla_flag_ab.py xla_cpu_prefer_vector_width=256 xla_cpu_prefer_vector_width=512
     python benchmarks/xla_flag_ab.py ... --env Pendulum-v1 --algo ppo --iterations 5
@@ -42,13 +44,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("variants", nargs="+",
                         help="NAME=VALUE[,NAME=VALUE...]; the first is the reference")
-    parser.add_argument("--algo", default="ppo")
-    parser.add_argument("--env", default="CartPole-v1")
+    parser.add_argument("--algo", default="ppo", help="a pgax algorithm (default ppo)")
+    parser.add_argument("--env", default="CartPole-v1", help="a JAX environment id, with its "
+                        "preset (default CartPole-v1)")
     parser.add_argument("--config", default="{}", help="extra config fields as JSON")
-    parser.add_argument("--seeds", type=int, default=1)
-    parser.add_argument("--iterations", type=int, default=10)
-    parser.add_argument("--rounds", type=int, default=15)
-    parser.add_argument("--json", default=None)
+    parser.add_argument("--seeds", type=int, default=1, help="vmapped seeds (default 1)")
+    parser.add_argument("--iterations", type=int, default=10,
+                        help="rollout-and-update iterations per timed call (default 10)")
+    parser.add_argument("--rounds", type=int, default=15, help="timed rounds (default 15)")
+    parser.add_argument("--json", default=None, help="write the results here")
     args = parser.parse_args()
 
     import pgax.process
@@ -65,7 +69,11 @@ def main() -> None:
     keys = jax.random.split(jax.random.PRNGKey(0), args.seeds)
     state = jax.jit(jax.vmap(lambda k: runner.init(k, 1000)))(keys)
     lowered = jax.jit(jax.vmap(lambda s: runner.run(s, args.iterations))).lower(state)
-    programs = {v: lowered.compile(compiler_options=parse_variant(v)) for v in args.variants}
+    try:
+        programs = {v: lowered.compile(compiler_options=parse_variant(v))
+                    for v in args.variants}
+    except jax.errors.JaxRuntimeError as error:  # an unknown option or a bad value
+        parser.error(str(error).splitlines()[0])
     reference = args.variants[0]
     finals = {v: jax.block_until_ready(p(state))[0] for v, p in programs.items()}
     differences = {v: max(float(np.max(np.abs(np.asarray(a) - np.asarray(b)))) for a, b in zip(
