@@ -107,9 +107,15 @@ def test_bad_a3c_settings_name_the_field():
 
 @pytest.mark.learning
 def test_a3c_learns_cartpole_with_stale_gradients():
-    run = pgax.train("a3c", "CartPole-v1", 300_000, seeds=2, evals=2, progress=False,
-                     staleness=4)
-    assert run.eval_return_mean > 200  # a random policy: about 22
+    # A3C's defaults climb to 300-500 within 75k steps on CartPole and then wander (so does
+    # synchronous A3C, staleness 0): over 48 seeds (2026-12-23) every one's best of four
+    # evaluations was 286 or more and its last 111-500, and every pair's mean of the last 128
+    # or more. A random policy scores about 22.
+    run = pgax.train("a3c", "CartPole-v1", 300_000, seeds=2, evals=4, eval_episodes=8,
+                     progress=False, staleness=4)
+    per_evaluation = run.eval_returns.mean(axis=-1)  # [evaluations, seeds]
+    assert per_evaluation.max(axis=0).min() >= 250, per_evaluation
+    assert run.eval_return_mean >= 100, per_evaluation
 
 
 def test_without_ray_asking_for_actors_is_one_sentence_naming_the_extra(monkeypatch, capsys,
