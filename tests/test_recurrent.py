@@ -107,7 +107,7 @@ def test_a_memoryless_policy_cannot_do_the_memory_chain_and_a_recurrent_one_can(
                      **settings)
     # A2C: one rollout per 10-step episode, so each update sees whole episodes.
     gru_a2c = train("a2c", "MemoryChain", 60_000, core="gru", core_size=64, rollout_length=10,
-                    learning_rate=3e-3, **settings)
+                    optimizer="adam", learning_rate=1e-3, gae_lambda=0.95, **settings)
     # core="none" named: MemoryChain's own preset gives PPO an LSTM.
     memoryless = train("ppo", "MemoryChain", 50_000, rollout_length=32, core="none",
                        **settings)

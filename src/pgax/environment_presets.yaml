@@ -131,14 +131,18 @@ MemoryChain:
     core_size: 64
     num_envs: 16
     rollout_length: 32
-  # 3 seeds × 60k steps: 1.0 / 1.0 / 1.0.
+  # 80 seeds (5 × 16) × 60k steps: every one 1.0 (benchmarks/results/
+  # a2c_memorychain_preset_2026-12-23.json). The family's RMSProp at 3e-3 with λ = 1 (the
+  # earlier preset) left 6 seeds of 16 short of 0.9.
   a2c:
     steps: 60000
     core: gru
     core_size: 64
     num_envs: 16
     rollout_length: 10
-    learning_rate: 3.0e-3
+    optimizer: adam
+    learning_rate: 1.0e-3
+    gae_lambda: 0.95
 
 # MuJoCo v5 locomotion: the mujoco family's PPO (CleanRL's settings) over 1M steps, CleanRL's
 # budget. 3 seeds (benchmarks/results/mujoco_returns.json, greedy): HalfCheetah-v5
