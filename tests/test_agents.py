@@ -366,6 +366,17 @@ def test_epoch_orders_are_permutations_with_fresh_minibatches_each_epoch():
     assert np.ptp(orders[0][:512] // 16) > 100
 
 
+def test_epoch_orders_stay_permutations_where_stride_times_index_passes_two_to_the_31():
+    from pgax.agents.sgd import epoch_orders
+
+    # 300,000 samples (e.g. 2,400 environments × 125 steps), not a power of two: strides of a
+    # few thousand times indices near 300,000 overflowed int32 and repeated some samples.
+    size = 300_000
+    orders = np.asarray(epoch_orders(jax.random.PRNGKey(1), 4, size))
+    for row in orders:
+        assert np.unique(row).size == size and row.min() == 0 and row.max() == size - 1
+
+
 def test_pgax_environments_plug_into_the_runner_and_aliasing_needs_a_stochastic_policy():
     kwargs = dict(seeds=2, evals=1, eval_episodes=16, progress=False)
     stochastic = train("a2c", "ShortCorridor", 20_000, greedy_eval=False, **kwargs)

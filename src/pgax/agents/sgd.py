@@ -11,6 +11,7 @@ size (the implementation details of Huang et al. 2022, arXiv 2205.09123).
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import jax
@@ -77,15 +78,21 @@ def epoch_orders(key, epochs: int, size: int):
     about size²/2³³) is read with a random stride per epoch: row e is
     π[(s_e·i + o_e) mod size] with s_e coprime to size. Any fixed set of distinct positions of
     a uniform permutation is a uniform random subset, so every minibatch of every epoch is
-    one, and each row still partitions the batch. One sort per update instead of one per
-    epoch: XLA's CPU sort is the dearest op of a small PPO update.
+    one, whatever the law of the strides and offsets (here the draw's words modulo their
+    ranges), and each row still partitions the batch. One sort per update instead of one per
+    epoch: XLA's CPU sort is the dearest op of a small PPO update. All of it comes from one
+    draw of size + 2·epochs words, because every random call is a threefry expansion of its
+    own in the compiled program, whose size is what a warm start spends loading it.
     """
-    perm_key, stride_key, offset_key = jax.random.split(key, 3)
-    permutation = jnp.argsort(jax.random.bits(perm_key, (size,), jnp.uint32))
-    coprime = jnp.asarray([s for s in range(1, size + 1) if math.gcd(s, size) == 1][:4096])
-    strides = jax.random.choice(stride_key, coprime, (epochs,))
-    offsets = jax.random.randint(offset_key, (epochs,), 0, size)
-    positions = (strides[:, None] * jnp.arange(size)[None, :] + offsets[:, None]) % size
+    words = jax.random.bits(key, (size + 2 * epochs,), jnp.uint32)
+    permutation = jnp.argsort(words[:size])
+    # Strides below 2³²/size keep s·i exact in uint32 for any batch that fits in memory.
+    coprime = list(itertools.islice((s for s in range(1, min(size, 2**32 // size) + 1)
+                                     if math.gcd(s, size) == 1), 4096))
+    strides = jnp.asarray(coprime, jnp.uint32)[words[size:size + epochs] % len(coprime)]
+    offsets = words[size + epochs:] % size
+    positions = (strides[:, None] * jnp.arange(size, dtype=jnp.uint32)[None, :]
+                 + offsets[:, None]) % size
     return permutation[positions]
 
 
