@@ -136,11 +136,17 @@ class CompiledRunner:
                            zeros.astype(jnp.int32), zeros, key, self.agent.initial_carry(envs),
                            jnp.ones(envs, bool))
 
-    def rollout(self, state: RunnerState):
-        """`rollout_length` steps of every environment; returns (state, Batch, episode stats)."""
+    def rollout(self, state: RunnerState, keys=None):
+        """`rollout_length` steps of every environment; returns (state, Batch, episode stats).
+
+        `keys` are the action noise's, the steps' and the resets' (`iteration` draws them with
+        the update's); by default they are split from `state.key`, which then moves on."""
         config, env, params = self.config, self.env, self.env_params
         steps, envs = config.rollout_length, config.num_envs
-        key, noise_key, step_key, reset_key = jax.random.split(state.key, 4)
+        if keys is None:
+            key, *keys = jax.random.split(state.key, 4)
+            state = state._replace(key=key)
+        noise_key, step_key, reset_key = keys
         # The key itself is the same on every device sharing the run; what it draws is not.
         noise_key, step_key, reset_key = map(data_parallel.own_key,
                                              (noise_key, step_key, reset_key))
@@ -206,15 +212,17 @@ class CompiledRunner:
          starts) = carry
         if recurrent:
             batch = batch._replace(initial_carry=state.carry)
-        state = RunnerState(agent_state, env_state, obs, ep_return, ep_length, disc_return, key,
-                            core, starts)
+        state = RunnerState(agent_state, env_state, obs, ep_return, ep_length, disc_return,
+                            state.key, core, starts)
         return state, batch, tally
 
     def iteration(self, state: RunnerState, unroll: bool = False):
         """One rollout and one agent update; returns (state, metrics). `unroll` writes the
         update's epochs and minibatches out (ActorCriticAgent.update)."""
-        state, batch, tally = self.rollout(state)
-        key, update_key = jax.random.split(state.key)
+        # One split for the whole iteration: each random call is a threefry expansion of its
+        # own in the compiled program, and a warm start spends its time loading that program.
+        key, noise_key, step_key, reset_key, update_key = jax.random.split(state.key, 5)
+        state, batch, tally = self.rollout(state, (noise_key, step_key, reset_key))
         agent_state, metrics = self.agent.update(state.agent, batch,
                                                  data_parallel.own_key(update_key), unroll=unroll)
         fault = environment_fault(batch)
@@ -237,8 +245,9 @@ class CompiledRunner:
         env, params, spec = self.env, self.env_params, self.agent.action_spec
         if max_steps is None:
             max_steps = int(getattr(params, "max_steps_in_episode", 1000))
-        reset_key, key = jax.random.split(key)
-        raw, env_state = self._reset(jax.random.split(reset_key, episodes))
+        keys = jax.random.split(key, episodes + 1)  # one call: see `iteration`
+        key, reset_keys = keys[0], keys[1:]
+        raw, env_state = self._reset(reset_keys)
         step_env = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))
         is_truncated = jax.vmap(env.is_truncated, in_axes=(0, None))
 
@@ -248,18 +257,17 @@ class CompiledRunner:
 
         def body(carry):
             t, env_state, raw, total, done, core, *counted = carry
-            step_key = jax.random.fold_in(key, t)
+            step_keys = jax.random.split(jax.random.fold_in(key, t), episodes + 1)
             starts = jnp.broadcast_to(t == 0, (episodes,))
             core, (outputs, values) = self.agent.step_outputs(
                 agent_state.params, core, self._observe(agent_state, raw), starts)
             if greedy:
                 actions = distribution_for(spec).greedy(outputs)
             else:
-                noise = self.agent.action_noise(step_key, (episodes,))
+                noise = self.agent.action_noise(step_keys[0], (episodes,))
                 actions = self.agent.sample_actions(outputs, values, noise)[0]
-            keys = jax.random.split(jax.random.fold_in(step_key, 1), episodes)
             raw, env_state, reward, terminated, _ = step_env(
-                keys, env_state, distribution_for(spec).env_action(actions), params)
+                step_keys[1:], env_state, distribution_for(spec).env_action(actions), params)
             total = total + jnp.where(done, 0.0, reward)
             counted = [c + (~done).astype(jnp.int32) for c in counted]  # this step's, if live
             ended = jnp.logical_or(terminated, is_truncated(env_state, params))
