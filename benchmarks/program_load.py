@@ -73,7 +73,8 @@ def run_main_job(source: Path, cache: Path, out: Path) -> dict:
                            "--overwrite"], capture_output=True, text=True, env=environment)
     wall = time.time() - began
     if done.returncode:
-        sys.exit(f"the main job failed with {source}: {done.stderr.strip().splitlines()[-1]}")
+        last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        sys.exit(f"the main job failed with {source}: {last}")
     line = next(t for t in done.stdout.splitlines() if t.startswith("PROGRAM_LOADS "))
     loads = [LOAD.match(message).groups() for message in json.loads(line.split(" ", 1)[1])]
     calls = [float(seconds) for name, seconds in loads if name == "jit(call)"]
@@ -93,6 +94,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5, help="warm runs per source (default 5)")
     parser.add_argument("--json", default=None, help="write the results here")
     args = parser.parse_args()
+    if args.rounds < 1:
+        parser.error(f"--rounds must be at least 1, not {args.rounds}")
     sources = [path.resolve() for path in args.sources]
     for source in sources:
         if not (source / "pgax" / "__init__.py").is_file():
