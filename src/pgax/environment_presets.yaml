@@ -133,7 +133,7 @@ MemoryChain:
     rollout_length: 32
   # 80 seeds (5 × 16) × 60k steps: every one 1.0 (benchmarks/results/
   # a2c_memorychain_preset_2026-12-23.json). The family's RMSProp at 3e-3 with λ = 1 (the
-  # earlier preset) left 6 seeds of 16 short of 0.9.
+  # earlier preset) left 30 seeds of 80 short of 0.9.
   a2c:
     steps: 60000
     core: gru
