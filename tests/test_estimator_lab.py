@@ -15,7 +15,14 @@ import numpy as np
 import pytest
 
 from pgax import mdp
-from pgax.mdp.estimators import Estimator, measure, value_targets
+from pgax.errors import ConfigError
+from pgax.mdp.estimators import (
+    Estimator,
+    expected_gradient,
+    expected_gradients,
+    measure,
+    value_targets,
+)
 
 EPISODES = 20_000
 ON_POLICY = ([Estimator("reinforce_total"), Estimator("reinforce"),
@@ -159,3 +166,19 @@ def test_vtrace_targets_are_v_pi_unclipped_and_v_of_the_clipped_policy_clipped()
     fixed_point = float(np.asarray(m.initial) @ v_clipped)
     assert abs(mean - fixed_point) < 4 * stderr
     assert abs(mean - v_pi) > 10 * stderr
+
+
+@pytest.mark.parametrize("estimator", [Estimator("n_step", 2), Estimator("gae", 0.5),
+                                       Estimator("ppo", 0.9), Estimator("reinforce")])
+def test_expected_gradients_of_many_critics_are_each_critics_own(estimator):
+    m, policy, theta, v, _ = _random()
+    critics = v + np.random.default_rng(3).normal(scale=3.0, size=(5, v.size))
+    rows = expected_gradients(m, policy, theta, critics, estimator)
+    singles = [expected_gradient(m, policy, theta, c, estimator) for c in critics]
+    np.testing.assert_allclose(rows, np.stack(singles), rtol=1e-12, atol=1e-12)
+    if estimator.kind != "reinforce":  # REINFORCE ignores the critic; bootstrapping does not
+        assert np.ptp(rows, axis=0).max() > 1e-3
+    with pytest.raises(ConfigError, match=r"must be \[K, 5\]"):
+        expected_gradients(m, policy, theta, v, estimator)
+    with pytest.raises(ConfigError, match="off-policy"):
+        expected_gradients(m, policy, theta, critics, Estimator("vtrace", 1.0))

@@ -54,26 +54,27 @@ def _problems():
     return problems
 
 
-def _downhill_fraction(problem, estimator, rng) -> list[float]:
+def _downhill_fraction(problem, estimator, rng):
     """For each critic error σ, the fraction of SEARCHED_CRITICS critics v_π + σz whose
-    expected update has a negative cosine with ∇J (closed form), and the most negative
-    (cosine, critic) seen."""
-    from pgax.mdp.estimators import exact_gradient, expected_gradient
+    expected update has a negative cosine with ∇J (closed form), and the most negative case
+    seen as (its rank, its cosine, its critic); ranks order by cosine, then by E ĝ · ∇J."""
+    from pgax.mdp.estimators import exact_gradient, expected_gradients
 
     m, policy_fn, theta, v, _ = problem
     true = exact_gradient(m, policy_fn, theta)
-    fractions, worst = [], (1.0, None)
+    fractions, worst = [], ((1.0, 0.0), 1.0, None)
     for sigma in CRITIC_ERRORS:
-        negative = 0
-        for _ in range(SEARCHED_CRITICS):
-            critic = v + sigma * rng.normal(size=v.shape)
-            mean = expected_gradient(m, policy_fn, theta, critic, estimator)
-            cosine = float(mean @ true / max(np.linalg.norm(mean) * np.linalg.norm(true),
-                                             1e-30))
-            negative += cosine < 0
-            if cosine < worst[0]:
-                worst = (cosine, critic)
-        fractions.append(negative / SEARCHED_CRITICS)
+        critics = v + sigma * rng.normal(size=(SEARCHED_CRITICS, *v.shape))
+        means = expected_gradients(m, policy_fn, theta, critics, estimator)
+        dots = means @ true
+        cosines = dots / np.maximum(np.linalg.norm(means, axis=1) * np.linalg.norm(true), 1e-30)
+        fractions.append(float(np.mean(cosines < 0)))
+        # Ties in the cosine are common (on the corridor every E ĝ is parallel to ∇J, so each
+        # cosine is ±1): among them the largest downhill step is the clearest on samples.
+        ranks = [(round(float(c), 9), float(d)) for c, d in zip(cosines, dots, strict=True)]
+        lowest = min(range(len(ranks)), key=ranks.__getitem__)
+        if ranks[lowest] < worst[0]:
+            worst = (ranks[lowest], float(cosines[lowest]), critics[lowest])
     return fractions, worst
 
 
@@ -144,7 +145,7 @@ def run(runs: int = 20_000, seed: int = 0, out=None, show_progress: bool = True)
             axis.minorticks_off()
             curves += [Curve(f"{name}, downhill %, {c.label}", c.x, c.y) for c in downhill]
             # The most negative case over all searched critics, confirmed on samples.
-            estimator, (cosine, critic) = min(worst_by.items(), key=lambda kv: kv[1][0])
+            estimator, (_, cosine, critic) = min(worst_by.items(), key=lambda kv: kv[1][0])
             (sampled,) = measure(m, policy_fn, theta, critic, [estimator],
                                  jax.random.PRNGKey(seed + 1), runs, 150)
             extras["problems"][name] = {

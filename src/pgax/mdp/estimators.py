@@ -175,15 +175,9 @@ def _visits(mdp: TabularMDP, policy):
     return jnp.linalg.solve((jnp.eye(mdp.num_states) - p_pi).T, jnp.asarray(mdp.initial))
 
 
-def expected_gradient(mdp: TabularMDP, policy_fn: Callable, theta, critic,
-                      estimator: Estimator) -> np.ndarray | None:
-    """The closed-form E ĝ of an on-policy estimator (flattened), or None where there is none
-    here (the off-policy ones). Every on-policy estimator's expectation is
-    Σ_s d(s) Σ_a ∇π(a|s) q̂(s, a): the baseline term vanishes (Σ_a ∇π(a|s) = 0), d is the
-    discounted visitation d_γ (γ^t weighting) or the undiscounted visits (PPO, no γ^t), and q̂
-    the expected target given (s, a)."""
-    if estimator.off_policy:
-        return None
+def _expected_gradient_flat(mdp: TabularMDP, policy_fn: Callable, theta, critic,
+                            estimator: Estimator) -> jnp.ndarray:
+    """`expected_gradient` as a traceable function of `critic` (a jnp vector, vmappable)."""
     policy = policy_fn(theta)
     critic = _critic(mdp, critic)
     kind, parameter = estimator.kind, estimator.parameter
@@ -196,7 +190,36 @@ def expected_gradient(mdp: TabularMDP, policy_fn: Callable, theta, critic,
         q = _lambda_action_values(mdp, policy, critic, parameter)
     weights = _visits(mdp, policy) if kind == "ppo" else discounted_state_visitation(mdp,
                                                                                       policy)
-    return _flat(_theorem_gradient(policy_fn, theta, weights[:, None] * q))
+    gradient = _theorem_gradient(policy_fn, theta, weights[:, None] * q)
+    return jnp.concatenate([jnp.ravel(x) for x in jax.tree.leaves(gradient)])
+
+
+def expected_gradient(mdp: TabularMDP, policy_fn: Callable, theta, critic,
+                      estimator: Estimator) -> np.ndarray | None:
+    """The closed-form E ĝ of an on-policy estimator (flattened), or None where there is none
+    here (the off-policy ones). Every on-policy estimator's expectation is
+    Σ_s d(s) Σ_a ∇π(a|s) q̂(s, a): the baseline term vanishes (Σ_a ∇π(a|s) = 0), d is the
+    discounted visitation d_γ (γ^t weighting) or the undiscounted visits (PPO, no γ^t), and q̂
+    the expected target given (s, a)."""
+    if estimator.off_policy:
+        return None
+    return np.asarray(_expected_gradient_flat(mdp, policy_fn, theta, critic, estimator))
+
+
+def expected_gradients(mdp: TabularMDP, policy_fn: Callable, theta, critics,
+                       estimator: Estimator) -> np.ndarray:
+    """`expected_gradient` for each row of `critics` [K, S] at once: [K, D]. One vmapped
+    evaluation replaces K calls that would each dispatch every operation again (searching
+    100 critics took 100× the time of one)."""
+    if estimator.off_policy:
+        raise ConfigError(f"{estimator.label} is off-policy; its expectation has no closed "
+                          "form here.")
+    critics = jnp.asarray(critics, jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
+    if critics.ndim != 2 or critics.shape[1] != mdp.num_states:
+        raise ConfigError(f"critics has shape {critics.shape}; it must be [K, "
+                          f"{mdp.num_states}], one critic per row.")
+    return np.asarray(jax.vmap(
+        lambda c: _expected_gradient_flat(mdp, policy_fn, theta, c, estimator))(critics))
 
 
 # ---- per-episode estimates --------------------------------------------------------------------
@@ -364,4 +387,4 @@ def value_targets(mdp: TabularMDP, target, behaviour, critic, key, clip: float,
 
 
 __all__ = ["OFF_POLICY", "ON_POLICY", "Estimator", "Measurement", "episode_gradients",
-           "exact_gradient", "expected_gradient", "measure", "value_targets"]
+           "exact_gradient", "expected_gradient", "expected_gradients", "measure", "value_targets"]
