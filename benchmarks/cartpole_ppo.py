@@ -38,6 +38,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ANCHORS = HERE / "anchors"
+sys.path.insert(0, str(ANCHORS))
+from _report import cpu  # noqa: E402  (the anchors share it, stdlib only)
 VENVS = HERE / ".venvs"
 
 
@@ -86,7 +88,7 @@ def sb3_python(skip_setup: bool) -> str:
 def run_stamp() -> dict:
     """When and where a benchmark ran: the header of every results file."""
     return {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-            "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "cpu": cpu(),
             "python": platform.python_version()}
 
 
@@ -113,7 +115,7 @@ def main() -> int:
     steps = ["--steps", "100000" if args.quick else "500000"]
     results: dict = {
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.processor() or ''}",
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores", "cpu": cpu(),
         "python": platform.python_version(),
     }
 

@@ -4,6 +4,23 @@ import json
 import os
 
 
+def cpu() -> str:
+    """The CPU's model and its widest vector extension, from /proc/cpuinfo ("" elsewhere): the
+    2-core VM this runs on has been Intel with AVX-512 on some days and AMD with AVX2 on others,
+    and the ratios between libraries move with it."""
+    try:
+        with open("/proc/cpuinfo") as handle:
+            text = handle.read()
+    except OSError:
+        return ""
+    model = next((line.split(":", 1)[1].strip() for line in text.splitlines()
+                  if line.startswith("model name")), "")
+    flags = next((line.split(":", 1)[1].split() for line in text.splitlines()
+                  if line.startswith("flags")), [])
+    widest = next((f for f in ("avx512f", "avx2", "avx") if f in flags), "no AVX")
+    return f"{model} ({widest})"
+
+
 def finish(result: dict, path: str | None) -> None:
     """Stamp the end load average, print the result as JSON and write it to `path`."""
     result["loadavg_end"] = os.getloadavg()[0]  # the machine may be shared
