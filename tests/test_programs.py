@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -59,12 +60,20 @@ def test_equal_configurations_have_equal_keys_and_others_do_not():
 
 def test_a_second_run_of_a_configuration_reuses_its_programs_and_matches(fresh_programs,
                                                                          monkeypatch):
-    traced = []
+    traced, threads = [], set()
     export_flat = programs.export_flat
-    monkeypatch.setattr(programs, "export_flat",
-                        lambda fn, *a, **k: traced.append(fn) or export_flat(fn, *a, **k))
+
+    def spy(fn, *a, **k):
+        traced.append(fn)
+        threads.add(threading.current_thread().name.split("_")[0])
+        return export_flat(fn, *a, **k)
+
+    monkeypatch.setattr(programs, "export_flat", spy)
     first = pgax.train("ppo", "CartPole-v1", **TINY)
     assert len(traced) == 2 and len(programs._programs) == 1  # init and chunk, kept
+    # The chunk was exported and compiled on a thread of its own while the initialisation
+    # compiled (its results are the ones the warm run below matches bit for bit).
+    assert threads == {"MainThread", "pgax-compile"}, threads
     second = pgax.train("ppo", "CartPole-v1", **TINY)
     assert len(traced) == 2 and len(programs._programs) == 1  # reused, not traced again
     _same_run(first, second)
@@ -93,7 +102,8 @@ def test_a_fresh_process_loads_the_programs_from_disk_instead_of_tracing(fresh_p
 
     programs.clear()  # another seed has no saved start: its initialisation is loaded and run
     other_seed = pgax.train("ppo", "CartPole-v1", seed=7, **TINY)
-    assert loaded == ["chunk", "init", "chunk"]
+    # (the chunk on another thread meanwhile, so in either order)
+    assert loaded[0] == "chunk" and sorted(loaded[1:]) == ["chunk", "init"]
     monkeypatch.undo()
     programs.clear()
     cold = fresh_programs / "cold"

@@ -484,6 +484,8 @@ class CompiledTraining:
             state, eval_keys, self._eval_key_table = saved_start
             state, eval_keys = jax.device_put((state, eval_keys), sharding)
         else:
+            if compiled_init is None and initial_params is None and reference_params is None:
+                self._compile_chunk_meanwhile(init, host_key(seed), lanes, hyper)
             keys, eval_keys, self._eval_key_table = run_keys(
                 host_key(seed), host_key(seed + 1), seeds, points, split, lanes,
                 schedule.chunks)
@@ -543,14 +545,41 @@ class CompiledTraining:
                 return program
         return init_jit.lower(keys, hyper).compile()
 
-    def _chunk_program(self):
+    def _compile_chunk_meanwhile(self, init, key, lanes: int, hyper) -> None:
+        """Start exporting and compiling the chunk on another thread while this one derives the
+        keys and compiles and runs the initialisation: XLA compiles without holding the GIL,
+        and in a fresh process with an empty cache these compilations are most of the time
+        before training (CartPole PPO's time to solve, cold: 4.0–4.3 s → 3.9 s,
+        BENCHMARKS.md). The chunk is traced for the initial state's shapes (`jax.eval_shape`
+        of `init` on keys like `key`, one per lane); `compile` collects it, and compiles in
+        this thread instead if anything failed."""
+        if not self._exportable:
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        keys = jax.ShapeDtypeStruct((lanes, *np.shape(key)), np.asarray(key).dtype)
+
+        def chunk():
+            state = jax.eval_shape(init, keys, hyper)
+            return self._chunk_program((state, keys))  # evaluation keys: one per lane too
+
+        pool = ThreadPoolExecutor(1, thread_name_prefix="pgax-compile")
+        self._chunk_compiling = pool.submit(chunk)
+        pool.shutdown(wait=False)
+
+    def _chunk_program(self, args=None):
         """The compiled chunk from the disk cache, or exported and saved there; None where
-        jax.export cannot serialise it."""
-        args = (self.state, self.eval_keys)
+        jax.export cannot serialise it. `args`: what it is compiled for (default: the runner's
+        state and evaluation keys; shapes alone will do)."""
+        args = (self.state, self.eval_keys) if args is None else args
+        # Compiled for shapes, shardings and dtypes alone, whether from the state itself or its
+        # shapes on the other thread, so that XLA's cache key is the same either way.
+        args = jax.tree.map(lambda x: jax.ShapeDtypeStruct(
+            x.shape, x.dtype, sharding=self.sharding), args)
         saved = programs.load(self.program_key, "chunk")
         if saved is not None:
             exported, header = saved
-            out_tree = jax.tree.structure((self.state, dict.fromkeys(header["metrics"], 0), 0))
+            out_tree = jax.tree.structure((args[0], dict.fromkeys(header["metrics"], 0), 0))
             program = _compiled_or_none(lambda: programs.compile_exported(
                 exported, args, out_tree, donate_first=True,
                 needs_lapack=header.get("lapack", True)))
@@ -579,7 +608,15 @@ class CompiledTraining:
 
         if not self._compiled:
             began = time.perf_counter()
-            program = self._chunk_program() if self._exportable else None
+            program = None
+            compiling, self._chunk_compiling = getattr(self, "_chunk_compiling", None), None
+            if compiling is not None:
+                try:
+                    program = compiling.result()
+                except Exception:  # traced again below, where an error reaches the user
+                    program = None
+            if program is None and self._exportable:
+                program = self._chunk_program()
             self.step_chunk = program or self.step_chunk.lower(self.state, self.eval_keys).compile()
             self.compile_seconds += time.perf_counter() - began
             self._compiled = True

@@ -448,6 +448,6 @@ def compile_exported(exported, args: tuple, out_tree, donate_first: bool = False
 
     donated = tuple(range(len(jax.tree.leaves(args[0])))) if donate_first else ()
     with _lapack_left_alone(needs_lapack):
-        compiled = jax.jit(exported.call, donate_argnums=donated).lower(
-            *jax.tree.leaves(args)).compile()
-    return FlatProgram(compiled, out_tree)
+        lowered = jax.jit(exported.call, donate_argnums=donated).lower(*jax.tree.leaves(args))
+    # Outside the lock: XLA compiles without the GIL, so another thread may compile meanwhile.
+    return FlatProgram(lowered.compile(), out_tree)
