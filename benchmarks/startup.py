@@ -14,6 +14,10 @@ Measured, each in fresh processes with a compilation cache of their own (PGAX_CA
   solve`: seconds from process start to the first greedy evaluation >= 475), cold and warm,
   with pgax's program cache and without it (PGAX_PROGRAM_CACHE=0: JAX's compilation cache
   only, which still traces and lowers every program).
+
+`--against DIR` (a directory holding another pgax package, e.g. `git worktree add /tmp/old
+COMMIT` then `/tmp/old/src`) also times the time-to-solve measure, cold and warm, with that
+pgax on PYTHONPATH, alternating which source goes first from round to round.
 """
 
 from __future__ import annotations
@@ -59,7 +63,7 @@ def main_job(cache: str, out: str) -> dict:
                 outside_train_call_s=wall - results["wall_clock_s"])
 
 
-def solve(cache: str, program_cache: bool = True) -> dict:
+def solve(cache: str, program_cache: bool = True, source: str | None = None) -> dict:
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as handle:
         path = handle.name
     began = time.time()
@@ -67,7 +71,8 @@ def solve(cache: str, program_cache: bool = True) -> dict:
                     "--t0", repr(began), "--json", path], check=True, capture_output=True,
                    cwd=HERE / "anchors", env=dict(os.environ, PGAX_CACHE_DIR=cache,
                                                   PGAX_PROGRAM_CACHE="1" if program_cache
-                                                  else "0"))
+                                                  else "0",
+                                                  **({"PYTHONPATH": source} if source else {})))
     result = json.loads(Path(path).read_text())
     Path(path).unlink()
     return dict(solve_s=result["solve_s"], process_s=result["process_s"],
@@ -78,11 +83,15 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--json", default=str(HERE / "results" / "startup.json"))
+    parser.add_argument("--against", default=None, metavar="DIR",
+                        help="another pgax source tree to time the solve measure against")
     args = parser.parse_args()
+    sys.path.insert(0, str(HERE / "anchors"))
+    from _report import cpu
     results = {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-               "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+               "machine": f"{platform.machine()}, {os.cpu_count()} cores", "cpu": cpu(),
                "python": platform.python_version(), "main_job": " ".join(MAIN_JOB),
-               "rounds": []}
+               "against": args.against, "rounds": []}
     for index in range(args.rounds):
         with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
             round_ = {"main_job_cold": main_job(cache, out), "main_job_warm": main_job(cache, out)}
@@ -90,8 +99,12 @@ def main() -> int:
                                   capture_output=True, text=True,
                                   env=dict(os.environ, PGAX_CACHE_DIR=cache))
             round_["in_process_calls"] = json.loads(done.stdout.strip().splitlines()[-1])
-        with tempfile.TemporaryDirectory() as cache:
-            round_["solve_cold"], round_["solve_warm"] = solve(cache), solve(cache)
+        sources = [None, args.against] if args.against else [None]
+        for source in sources[::-1] if index % 2 else sources:
+            with tempfile.TemporaryDirectory() as cache:
+                name = "solve_{}" + ("_against" if source else "")
+                round_[name.format("cold")] = solve(cache, source=source)
+                round_[name.format("warm")] = solve(cache, source=source)
         with tempfile.TemporaryDirectory() as cache:
             round_["solve_cold_no_program_cache"] = solve(cache, False)
             round_["solve_warm_no_program_cache"] = solve(cache, False)
@@ -103,6 +116,10 @@ def main() -> int:
               f"{round_['solve_warm']['solve_s']:.2f} s (without the program cache "
               f"{round_['solve_cold_no_program_cache']['solve_s']:.2f} / "
               f"{round_['solve_warm_no_program_cache']['solve_s']:.2f} s)", flush=True)
+        if args.against:
+            print(f"  against {args.against}: solve cold "
+                  f"{round_['solve_cold_against']['solve_s']:.2f} s, warm "
+                  f"{round_['solve_warm_against']['solve_s']:.2f} s", flush=True)
     Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.json}")
     return 0
