@@ -14,19 +14,16 @@ import os
 
 os.environ["PGAX_XLA_CORES"] = "1"  # before pgax configures XLA
 
-import argparse  # noqa: E402
-import datetime  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import statistics  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import statistics
+import sys
+from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "anchors"))
 
 import jax  # noqa: E402
-from _report import cpu  # noqa: E402
+from _report import save, stamp  # noqa: E402
 from pgax_ppo import CONFIG  # noqa: E402  (configures pgax's process: XLA on one core)
 
 import pgax  # noqa: E402
@@ -56,18 +53,14 @@ def main() -> int:
                                              for c in counts), flush=True)
     medians = {c: statistics.median(v) for c, v in rounds.items()}
     result = {
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores", "cpu": cpu(),
-        "command": " ".join(["python", "benchmarks/seeds_per_core.py", *sys.argv[1:]]),
+        **stamp("benchmarks/seeds_per_core.py", sys.argv[1:]),
         "steps_per_seed": args.steps, "xla_cores": 1, "devices": len(jax.devices()),
         "steps_per_second_over_all_seeds": rounds, "median": medians,
         "vmapped_over_one": medians[str(args.seeds)] / medians["1"],
     }
     print(f"{args.seeds} vmapped seeds ÷ one seed, steps/s over all seeds (medians): "
           f"{result['vmapped_over_one']:.3f}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
-        print(f"wrote {args.json}")
+    save(result, args.json)
     return 0
 
 

@@ -12,10 +12,8 @@ to running its two devices' programs side by side, not a mode pgax has.
 """
 
 import argparse
-import datetime
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -24,7 +22,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "anchors"))
-from _report import cpu  # noqa: E402
+from _report import save, stamp  # noqa: E402
 
 ANCHOR = str(HERE / "anchors" / "pgax_ppo.py")
 
@@ -72,17 +70,12 @@ def main() -> int:
     medians = {name: {"second_call_s": statistics.median(r["second_call_s"] for r in rs),
                       "agg_steps_per_s": statistics.median(r["agg_steps_per_s"] for r in rs)}
                for name, rs in rounds.items()}
-    result = {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-              "machine": f"{platform.machine()}, {os.cpu_count()} cores", "cpu": cpu(),
-              "command": " ".join(["python", "benchmarks/seeds_per_process.py",
-                                   *sys.argv[1:]]),
+    result = {**stamp("benchmarks/seeds_per_process.py", sys.argv[1:]),
               "medians": medians, "rounds": rounds}
     for name, m in medians.items():
         print(f"{name}: second call {m['second_call_s']:.2f} s, "
               f"{m['agg_steps_per_s']:,.0f} steps/s over 8 seeds (medians)")
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
-        print(f"wrote {args.json}")
+    save(result, args.json)
     return 0
 
 

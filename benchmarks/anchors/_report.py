@@ -29,3 +29,21 @@ def finish(result: dict, path: str | None) -> None:
     if path:
         with open(path, "w") as handle:
             handle.write(text + "\n")
+
+
+def stamp(script: str, arguments: list[str]) -> dict:
+    """When, where and how a benchmark ran: the first fields of its results file."""
+    import datetime
+    import platform
+
+    return {"date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores", "cpu": cpu(),
+            "command": " ".join(["python", script, *arguments])}
+
+
+def save(result: dict, path: str | None) -> None:
+    """Write `result` as JSON to `path` (nothing when None) and say so."""
+    if path:
+        with open(path, "w") as handle:
+            handle.write(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {path}")
