@@ -192,3 +192,34 @@ def test_action_spec_lives_in_spaces_and_is_re_exported():
     saved = dataclasses.asdict(spec)
     assert list(saved) == ["kind", "num_actions", "action_dim", "low", "high", "bounds", "nvec"]
     assert ActionSpec(**saved) == spec and spec.parts == 2 and spec.discrete
+
+
+def test_the_dense_layers_weight_gradient_is_plain_differentiation_with_a_materialised_transpose():
+    """nn.Dense with pgax's dot_general has the same outputs, gradients and forward-over-reverse
+    products (TRPO's Fisher-vector products) as plain nn.Dense, for inputs with extra leading
+    axes too, and its reverse pass multiplies by a materialised xᵀ."""
+    from pgax.nets.networks import dense_dot_general
+
+    ours = nn.Dense(3, dot_general=dense_dot_general)
+    plain = nn.Dense(3)
+    x = jax.random.normal(jax.random.PRNGKey(0), (2, 5, 4))
+    params = plain.init(jax.random.PRNGKey(1), x)
+
+    def loss(module):
+        return lambda p: jnp.sum(jnp.tanh(module.apply(p, x)) ** 2)
+
+    np.testing.assert_allclose(ours.apply(params, x), plain.apply(params, x), rtol=1e-6)
+    ours_grad, plain_grad = jax.grad(loss(ours))(params), jax.grad(loss(plain))(params)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
+                 ours_grad, plain_grad)
+    direction = jax.tree.map(jnp.ones_like, params)
+    ours_fvp = jax.jvp(jax.grad(loss(ours)), (params,), (direction,))[1]
+    plain_fvp = jax.jvp(jax.grad(loss(plain)), (params,), (direction,))[1]
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5),
+                 ours_fvp, plain_fvp)
+    assert "optimization_barrier" in jax.jit(jax.grad(loss(ours))).lower(params).as_text()
+    assert "optimization_barrier" not in jax.jit(loss(ours)).lower(params).as_text()
+    # Anything but nn.Dense's own contraction goes to lax.dot_general unchanged.
+    a, b = jnp.ones((2, 3, 4)), jnp.ones((2, 4, 5))
+    np.testing.assert_array_equal(dense_dot_general(a, b, (((2,), (1,)), ((0,), (0,)))),
+                                  jnp.full((2, 3, 5), 4.0))

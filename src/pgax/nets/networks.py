@@ -57,6 +57,48 @@ def _dense_name(index: int) -> str:
 _LOG_STD = "log_std"  # GaussianHead's learned state-independent ln σ
 
 
+@jax.custom_jvp
+def _dense_product(x, w):
+    """x [..., I] · w [I, O], whose reverse pass takes the weight gradient as xᵀ · g with xᵀ
+    materialised (see `dense_dot_general`)."""
+    return x @ w
+
+
+@_dense_product.defjvp
+def _dense_product_jvp(primals, tangents):
+    x, w = primals
+    dx, dw = tangents
+    rows = x.reshape(-1, x.shape[-1])
+    # The tangent's x · dw is written as (xᵀ)ᵀ · dw with xᵀ behind an optimisation barrier, so
+    # that its transpose, the weight gradient xᵀ · g, is a plain [I, N] × [N, O] product of a
+    # materialised xᵀ: XLA otherwise contracts both operands over their first dimension, a
+    # kind of dot its CPU backend packs and runs far slower.
+    transposed = jax.lax.optimization_barrier(rows.T)
+    through_weights = (transposed.T @ dw).reshape(*x.shape[:-1], w.shape[-1])
+    return x @ w, dx @ w + through_weights
+
+
+def dense_dot_general(lhs, rhs, dimension_numbers, precision=None,
+                      preferred_element_type=None):
+    """nn.Dense's `dot_general`, with `_dense_product` for its own contraction (the last axis
+    of the inputs with the kernel's first, no batch axes) and lax.dot_general otherwise."""
+    (lhs_contract, rhs_contract), (lhs_batch, rhs_batch) = dimension_numbers
+    if (tuple(lhs_contract) == (lhs.ndim - 1,) and tuple(rhs_contract) == (0,)
+            and not lhs_batch and not rhs_batch and rhs.ndim == 2 and precision is None
+            and preferred_element_type in (None, lhs.dtype)):
+        return _dense_product(lhs, rhs)
+    return jax.lax.dot_general(lhs, rhs, dimension_numbers, precision=precision,
+                               preferred_element_type=preferred_element_type)
+
+
+def _dense(*args, **kwargs):
+    """nn.Dense with `dense_dot_general`: the same parameters and outputs, and a weight
+    gradient that XLA's CPU backend computes faster. CartPole PPO, the benchmark's work, in
+    one process alternating with plain nn.Dense on an AMD EPYC with AVX-512: one seed on one
+    core 1.125× the steps/s, 8 vmapped seeds on 2 cores 1.30× (BENCHMARKS.md)."""
+    return nn.Dense(*args, dot_general=dense_dot_general, **kwargs)
+
+
 class MLPTorso(nn.Module):
     """x ↦ φ(W_k … φ(W_1 x)): the observation flattened, then dense hidden layers."""
 
@@ -70,7 +112,7 @@ class MLPTorso(nn.Module):
         x = x.reshape((*x.shape[: x.ndim - self.observation_ndim], -1))
         act = _ACTIVATIONS[self.activation]
         for index, size in enumerate(self.hidden_sizes):
-            x = act(nn.Dense(size, kernel_init=_orthogonal(2**0.5), name=_dense_name(index))(x))
+            x = act(_dense(size, kernel_init=_orthogonal(2**0.5), name=_dense_name(index))(x))
         return x
 
 
@@ -139,7 +181,7 @@ class CategoricalHead(nn.Module):
 
     @nn.compact
     def __call__(self, features):
-        return nn.Dense(self.num_actions, kernel_init=_orthogonal(0.01),
+        return _dense(self.num_actions, kernel_init=_orthogonal(0.01),
                         name=_dense_name(0))(features)
 
 
@@ -157,12 +199,12 @@ class GaussianHead(nn.Module):
 
     @nn.compact
     def __call__(self, features):
-        mean = nn.Dense(self.action_dim, kernel_init=_orthogonal(0.01),
-                        name=_dense_name(0))(features)
+        mean = _dense(self.action_dim, kernel_init=_orthogonal(0.01),
+                      name=_dense_name(0))(features)
         if self.std == "state_dependent":
-            log_std = nn.Dense(self.action_dim, kernel_init=_orthogonal(0.01),
-                               bias_init=nn.initializers.constant(self.initial_log_std),
-                               name=_dense_name(1))(features)
+            log_std = _dense(self.action_dim, kernel_init=_orthogonal(0.01),
+                             bias_init=nn.initializers.constant(self.initial_log_std),
+                             name=_dense_name(1))(features)
         elif self.std == "state_independent":
             log_std = self.param(_LOG_STD, nn.initializers.constant(self.initial_log_std),
                                  (self.action_dim,))
@@ -177,7 +219,7 @@ class ValueHead(nn.Module):
 
     @nn.compact
     def __call__(self, features):
-        return nn.Dense(1, kernel_init=_orthogonal(1.0))(features)[..., 0]
+        return _dense(1, kernel_init=_orthogonal(1.0))(features)[..., 0]
 
 
 @dataclasses.dataclass(frozen=True)
