@@ -95,7 +95,8 @@ def _dense(*args, **kwargs):
     """nn.Dense with `dense_dot_general`: the same parameters and outputs, and a weight
     gradient that XLA's CPU backend computes faster. CartPole PPO, the benchmark's work, in
     one process alternating with plain nn.Dense on an AMD EPYC with AVX-512: one seed on one
-    core 1.125× the steps/s, 8 vmapped seeds on 2 cores 1.30× (BENCHMARKS.md)."""
+    core 1.13× the steps/s, split over 2 cores 1.11×, 8 vmapped seeds on 2 cores 1.27×
+    (benchmarks/dense_weight_gradient.py; neutral on an Intel CPU, BENCHMARKS.md)."""
     return nn.Dense(*args, dot_general=dense_dot_general, **kwargs)
 
 
@@ -182,7 +183,7 @@ class CategoricalHead(nn.Module):
     @nn.compact
     def __call__(self, features):
         return _dense(self.num_actions, kernel_init=_orthogonal(0.01),
-                        name=_dense_name(0))(features)
+                      name=_dense_name(0))(features)
 
 
 class GaussianHead(nn.Module):

@@ -404,6 +404,7 @@ class CompiledTraining:
         # A single run may be split over the devices, each stepping its share of the
         # environments with the same parameters (pgax.core.data_parallel); its lanes are then
         # those shares, and lane 0 reports for the run.
+        self._chunk_compiling = None  # the chunk compiling on another thread, if it is
         self.split = split = devices.data_parallel_split(runner.config, points * seeds)
         if split > 1:
             local_config = dataclasses.replace(runner.config,
@@ -608,14 +609,11 @@ class CompiledTraining:
 
         if not self._compiled:
             began = time.perf_counter()
-            program = None
-            compiling, self._chunk_compiling = getattr(self, "_chunk_compiling", None), None
-            if compiling is not None:
-                try:
-                    program = compiling.result()
-                except Exception:  # traced again below, where an error reaches the user
-                    program = None
-            if program is None and self._exportable:
+            compiling, self._chunk_compiling = self._chunk_compiling, None
+            try:  # None from the thread: jax.export cannot serialise it, compiled as it is below
+                program = compiling.result() if compiling is not None else (
+                    self._chunk_program() if self._exportable else None)
+            except Exception:  # on the thread: traced again here, where an error reaches the user
                 program = self._chunk_program()
             self.step_chunk = program or self.step_chunk.lower(self.state, self.eval_keys).compile()
             self.compile_seconds += time.perf_counter() - began
