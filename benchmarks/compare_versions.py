@@ -6,7 +6,9 @@
 Runs `benchmarks/anchors/pgax_ppo.py --mode throughput` (CartPole-v1 PPO, the configuration of
 benchmarks/cartpole_ppo.py; 1 seed and 8 vmapped seeds) and `anchors/pgax_mujoco_ppo.py`
 (HalfCheetah-v5 with Stable-Baselines3's PPO defaults, XLA on one core, as
-benchmarks/mujoco_ppo.py runs it), each in a fresh process, from this checkout and from the
+benchmarks/mujoco_ppo.py runs it) and `anchors/pgax_agents.py`'s TRPO, A2C (feed-forward and
+GRU), PPO-LSTM (whole rollouts and 16-step sequences) and CACLA rows of
+benchmarks/agents_throughput.py (one seed, 100k steps), each in a fresh process, from this checkout and from the
 checkout at --old (its own source and its own anchor scripts), alternating which goes first
 from round to round, since this shared machine's speed drifts within minutes. Prints the
 median steps/s of each and their ratio, and writes every run to --json.
@@ -29,6 +31,9 @@ CASES = {  # name: (anchor script, arguments, environment)
     "cartpole_ppo_1_seed": ("pgax_ppo.py", ["--mode", "throughput", "--seeds", "1"], {}),
     "cartpole_ppo_8_seeds": ("pgax_ppo.py", ["--mode", "throughput", "--seeds", "8"], {}),
     "halfcheetah_ppo_sb3_defaults": ("pgax_mujoco_ppo.py", [], {"PGAX_XLA_CORES": "1"}),
+    # agents_throughput.py's pgax rows (anchors/pgax_agents.py), one seed, 100k steps each
+    **{f"{case}_1_seed": ("pgax_agents.py", ["--case", case, "--steps", "100000"], {})
+       for case in ("trpo", "a2c", "a2c_gru", "ppo_lstm", "ppo_lstm16", "cacla")},
 }
 
 
