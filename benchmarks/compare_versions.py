@@ -6,12 +6,13 @@
 Runs `benchmarks/anchors/pgax_ppo.py --mode throughput` (CartPole-v1 PPO, the configuration of
 benchmarks/cartpole_ppo.py; 1 seed and 8 vmapped seeds) and `anchors/pgax_mujoco_ppo.py`
 (HalfCheetah-v5 with Stable-Baselines3's PPO defaults, XLA on one core, as
-benchmarks/mujoco_ppo.py runs it) and `anchors/pgax_agents.py`'s TRPO, A2C (feed-forward and
-GRU), PPO-LSTM (whole rollouts and 16-step sequences) and CACLA rows of
-benchmarks/agents_throughput.py (one seed, 100k steps), each in a fresh process, from this checkout and from the
-checkout at --old (its own source and its own anchor scripts), alternating which goes first
-from round to round, since this shared machine's speed drifts within minutes. Prints the
-median steps/s of each and their ratio, and writes every run to --json.
+benchmarks/mujoco_ppo.py runs it) and `anchors/pgax_agents.py`'s TRPO, A2C (feed-forward
+and GRU), PPO-LSTM (whole rollouts and 16-step sequences) and CACLA rows of
+benchmarks/agents_throughput.py (one seed, 100k steps), each in a fresh process, from this
+checkout and from the checkout at --old (its own source and its own anchor scripts),
+alternating which goes first from round to round, since this shared machine's speed drifts
+within minutes. Prints the median steps/s of each and their ratio, and writes every run to
+--json.
 """
 
 from __future__ import annotations

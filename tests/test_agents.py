@@ -366,6 +366,28 @@ def test_epoch_orders_are_permutations_with_fresh_minibatches_each_epoch():
     assert np.ptp(orders[0][:512] // 16) > 100
 
 
+def test_uniform_permutation_is_uniform_and_breaks_ties_by_composing_rounds():
+    from scipy import stats
+
+    from pgax.agents.sgd import permutation_rounds, uniform_permutation
+
+    assert [permutation_rounds(n) for n in (2, 2048, 300_000, 2**24)] == [2, 2, 3, 4]
+    # All 120 orders of 5 items, 24,000 draws of one round: a chi-square test of uniformity.
+    words = jax.random.bits(jax.random.PRNGKey(3), (24_000, 1, 5), jnp.uint32)
+    drawn = np.asarray(jax.vmap(uniform_permutation)(words))
+    codes = np.unique(drawn @ 5 ** np.arange(5), return_counts=True)[1]
+    assert codes.size == 120 and stats.chisquare(codes).pvalue > 1e-3
+    # Equal high bits: one round keeps index order; a second round with distinct words
+    # decides the order.
+    tied = jnp.full((1, 4), 0xABCDE000, jnp.uint32)
+    np.testing.assert_array_equal(uniform_permutation(tied), [0, 1, 2, 3])
+    second = jnp.asarray([[4 << 28, 3 << 28, 1 << 28, 2 << 28]], jnp.uint32)
+    np.testing.assert_array_equal(uniform_permutation(jnp.concatenate([tied, second])),
+                                  [2, 3, 1, 0])
+    with pytest.raises(ValueError, match="too large to permute"):
+        permutation_rounds(2**29)
+
+
 def test_epoch_orders_stay_permutations_where_stride_times_index_passes_two_to_the_31():
     from pgax.agents.sgd import epoch_orders
 

@@ -71,26 +71,64 @@ def apply_gradient(state, flat_grads, config):
     return state, grad_norm
 
 
+def uniform_permutation(words):
+    """A uniformly random permutation of range(size) from [rounds, size] random uint32 words,
+    each round one sort of a single uint32 operand.
+
+    Round r sorts the keys k_i = (w_ri with its low b bits cleared) | i, b = ⌈log₂ size⌉, and
+    reads the indices back from the low bits: the order of the words' 32 − b high bits, ties
+    kept in index order. Composing the rounds (σ = σ₁ ∘ σ₂ ∘ …) leaves a pair in index order
+    only if it tied in every round, probability 2^−(rounds·(32 − b)); `permutation_rounds`
+    makes that at most 2⁻³², as for one argsort of 32-bit words. A single-operand sort is
+    what XLA's CPU backend sorts fast: 2,048 samples in 38 µs a round on one AVX-512 core,
+    against 198 µs for `jnp.argsort` (a two-operand sort with a comparator call per compare).
+    """
+    size = words.shape[1]
+    low = jnp.uint32((1 << index_bits(size)) - 1)
+    index = jnp.arange(size, dtype=jnp.uint32)
+    permutation = None
+    for round_words in words:
+        drawn = jax.lax.sort((round_words & ~low) | index) & low
+        permutation = drawn if permutation is None else permutation[drawn]
+    return permutation.astype(jnp.int32)
+
+
+def index_bits(size: int) -> int:
+    """b = ⌈log₂ size⌉ (at least 1): the low bits of a key that hold its index."""
+    return max(1, (size - 1).bit_length())
+
+
+def permutation_rounds(size: int) -> int:
+    """Rounds of `uniform_permutation` for at least 32 random bits per pair of samples."""
+    free = 32 - index_bits(size)
+    if free < 4:
+        raise ValueError(f"a batch of {size:,} samples is too large to permute with 32-bit "
+                         f"keys; the most is {2**28:,}")
+    return -(-32 // free)
+
+
 def epoch_orders(key, epochs: int, size: int):
     """[epochs, size] sample orders: each row a permutation, each minibatch a uniform subset.
 
-    One uniformly random permutation π (an argsort of random bits; ties have probability
-    about size²/2³³) is read with a random stride per epoch: row e is
-    π[(s_e·i + o_e) mod size] with s_e coprime to size. Any fixed set of distinct positions of
-    a uniform permutation is a uniform random subset, so every minibatch of every epoch is
-    one, whatever the law of the strides and offsets (here the draw's words modulo their
-    ranges), and each row still partitions the batch. One sort per update instead of one per
-    epoch: XLA's CPU sort is the dearest op of a small PPO update. All of it comes from one
-    draw of size + 2·epochs words, because every random call is a threefry expansion of its
-    own in the compiled program, whose size is what a warm start spends loading it.
+    One uniformly random permutation π (`uniform_permutation`) is read with a random stride
+    per epoch: row e is π[(s_e·i + o_e) mod size] with s_e coprime to size. Any fixed set of
+    distinct positions of a uniform permutation is a uniform random subset, so every minibatch
+    of every epoch is one, whatever the law of the strides and offsets (here the draw's words
+    modulo their ranges), and each row still partitions the batch. One permutation per update
+    instead of one per epoch: XLA's CPU sort is the dearest op of a small PPO update. All of it
+    comes from one draw of rounds·size + 2·epochs words, because every random call is a
+    threefry expansion of its own in the compiled program, whose size is what a warm start
+    spends loading it.
     """
-    words = jax.random.bits(key, (size + 2 * epochs,), jnp.uint32)
-    permutation = jnp.argsort(words[:size])
+    rounds = permutation_rounds(size)
+    words = jax.random.bits(key, (rounds * size + 2 * epochs,), jnp.uint32)
+    permutation = uniform_permutation(words[:rounds * size].reshape(rounds, size))
+    words = words[rounds * size:]
     # Strides below 2³²/size keep s·i exact in uint32 for any batch that fits in memory.
     coprime = list(itertools.islice((s for s in range(1, min(size, 2**32 // size) + 1)
                                      if math.gcd(s, size) == 1), 4096))
-    strides = jnp.asarray(coprime, jnp.uint32)[words[size:size + epochs] % len(coprime)]
-    offsets = words[size + epochs:] % size
+    strides = jnp.asarray(coprime, jnp.uint32)[words[:epochs] % len(coprime)]
+    offsets = words[epochs:] % size
     positions = (strides[:, None] * jnp.arange(size, dtype=jnp.uint32)[None, :]
                  + offsets[:, None]) % size
     return permutation[positions]
@@ -168,3 +206,5 @@ def sequence_epochs(step, state, whole, carries, key, config, unroll: bool = Fal
     else:
         orders = jnp.broadcast_to(jnp.arange(count), (config.epochs, count))
     return jax.lax.scan(epoch, state, orders, unroll=unroll)
+
+
