@@ -317,7 +317,8 @@ def test_gaussian_heads_for_box_actions_and_their_log_probability():
 
 @pytest.mark.learning
 def test_ppo_solves_cartpole_with_its_defaults():
-    # A random policy balances CartPole for about 22 steps; 475 is "solved".
+    # A random policy balances CartPole for about 22 steps; 475 is "solved". No flags: the
+    # PPO defaults under CartPole-v1's preset.
     run = train("ppo", "CartPole-v1", 300_000, seeds=2, progress=False, evals=2)
     assert run.eval_return_mean >= 475
 

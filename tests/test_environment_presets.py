@@ -15,7 +15,8 @@ def test_an_environments_own_settings_lie_over_its_familys_and_under_the_users()
     assert presets.overrides_for("gymnasium:Pendulum-v1", "ppo", "classic", {}) == shipped
     assert presets.overrides_for("Pendulum-v1", "ppo", "none", {}) == {}
     assert presets.overrides_for("Pendulum-v1", "reinforce", None, {}) == {}  # none for it
-    assert presets.overrides_for("CartPole-v1", "ppo", None, {}) == {}
+    assert presets.overrides_for("Acrobot-v1", "ppo", None, {}) == {}
+    assert presets.overrides_for("CartPole-v1", "a2c", None, {}) == {}
     for settings in presets.environment_presets().values():  # every field is a real one
         for algo, fields in settings.items():
             pgax.agents.make_config(algo, **{k: v for k, v in fields.items() if k != "steps"})
@@ -82,7 +83,7 @@ def test_an_environments_step_budget_is_the_default_steps():
 # The return each environment documents (BENCHMARKS.md, benchmarks/presets.py): Gymnasium's
 # reward thresholds (MountainCar-v0's −110 loosened to −130), Pendulum-v1's −250, well above
 # random on Breakout-MinAtar (0.37), bsuite's memory chain nearly always right (max 1).
-DOCUMENTED_RETURN = {"Pendulum-v1": -250.0, "MountainCar-v0": -130.0,
+DOCUMENTED_RETURN = {"CartPole-v1": 475.0, "Pendulum-v1": -250.0, "MountainCar-v0": -130.0,
                      "MountainCarContinuous-v0": 90.0, "Breakout-MinAtar": 10.0,
                      "MemoryChain": 0.9}
 

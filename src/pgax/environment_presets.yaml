@@ -4,6 +4,14 @@
 # Keys are environment ids as pgax names them (a "gymnasium:" or "envpool:" prefix is
 # dropped), then algorithms, then config fields (network fields included).
 
+CartPole-v1:
+  # The PPO defaults (4 minibatches of 256, Adam 1e-3) leave 7 of 80 seeds below 475 at the
+  # final greedy evaluation of 300k steps (lowest 152); 8 minibatches of 128 at 2e-3 leave
+  # none of 112 (benchmarks/preset_seeds.py, BENCHMARKS.md), in about the same time.
+  ppo:
+    minibatches: 8
+    learning_rate: 2.0e-3
+
 Pendulum-v1:
   # 3 seeds × 300k steps: −164 / −137 / −158 (the PPO defaults alone: about −580).
   ppo:

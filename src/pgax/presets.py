@@ -8,8 +8,9 @@ settings are applied under the user's own overrides, which always win. "none" ap
 (the algorithm's own defaults, which are PPO's for CartPole).
 
 - classic (CartPole, Acrobot, MountainCar, Pendulum, LunarLander, ...): the algorithm
-  defaults, for PPO 16 envs × 128 steps, 4 epochs × 4 minibatches, Adam 2.5e-4 (Huang et al.
-  2022, arXiv 2205.09123; CleanRL ppo.py).
+  defaults, for PPO 8 envs × 128 steps, 4 epochs × 4 minibatches, Adam 1e-3 annealed
+  (PureJaxRL's CartPole settings with more envs and a larger step; Huang et al. 2022, arXiv
+  2205.09123).
 - mujoco (any Gymnasium MuJoCo id: HalfCheetah, Hopper, Walker2d, Ant, Humanoid, ...): PPO
   with 1 env × 2048 steps, 10 epochs × 32 minibatches (64 samples), Adam 3e-4 annealed,
   γ 0.99, λ 0.95, clip 0.2, no entropy bonus, observation and reward normalisation, 64-64 tanh,
@@ -22,7 +23,8 @@ settings are applied under the user's own overrides, which always win. "none" ap
   Adam 5e-4, the MinAtar CNN (Young & Tian 2019; PureJaxRL's and rejax's MinAtar configs).
 
 Over a family's settings lie an environment's own where pgax ships them
-(environment_presets.yaml: PPO on Pendulum-v1), skipped with preset "none".
+(environment_presets.yaml: PPO on CartPole-v1 and Pendulum-v1, ...), skipped with preset
+"none".
 
 Other algorithms take the family's environment-side settings (normalisation, torso, entropy)
 and keep their own optimisation defaults, except A2C on Atari (16 envs × 5 steps, RMSprop 7e-4,

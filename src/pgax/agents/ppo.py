@@ -38,8 +38,9 @@ from pgax.core.losses import ppo_clip_loss
 class PPOConfig(RecurrentAgentConfig):
     """PPO with the clip objective. Defaults: PureJaxRL's CartPole settings (128 steps,
     4 epochs × 4 minibatches, clip 0.2, entropy 0.01) with 8 envs and a step size of 1e-3,
-    annealed: greedy return 500 on CartPole-v1 after 300k steps in 9 of 9 seeds, where 16
-    envs at 2.5e-4 ended at 468-489 and 16 envs at 1e-3 failed 2 of 9 (BENCHMARKS.md)."""
+    annealed: a greedy return ≥ 475 on CartPole-v1 after 300k steps in 73 of 80 seeds, where
+    16 envs at 2.5e-4 ended at 468-489 on 9 seeds (BENCHMARKS.md). CartPole's own preset
+    (environment_presets.yaml: 8 minibatches at 2e-3) reaches 500 on all of 112."""
 
     num_envs: int = 8
     learning_rate: float = 1e-3
