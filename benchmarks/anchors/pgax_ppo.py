@@ -10,8 +10,10 @@ Same command line and JSON as rejax_ppo.py and sb3_ppo.py, run with pgax's own e
   whole wall clock of the second call of the same configuration (another seed), which is
   what the JAX peers' `second_call_s` / `warm_call_s` measure.
 * ``--mode hardware``: this CPU's XLA matmul throughput (GFLOP/s) at the shapes of this
-  network's update ([512, 64] × [64, 64]) and at a large square shape, and the FLOPs of one
-  PPO iteration of the configuration, counted from the layer sizes.
+  network's update ([512, 64] × [64, 64]) and at a large square shape, the FLOPs of one
+  PPO iteration of the configuration, counted from the layer sizes, and the GFLOP/s one seed
+  trains at (four calls of `pgax.train`, the median of the last three) as a fraction of the
+  first. Run it with PGAX_XLA_CORES=1 for one core.
 * ``--mode profile``: a jax.profiler trace of one warm training chunk, with the device time
   summed by kind of XLA operation (where the remaining time goes).
 * ``--mode solve``: a greedy evaluation of ``--eval-episodes`` episodes every ``--eval-every``
@@ -92,10 +94,23 @@ def hardware(args):
             best = min(best, time.perf_counter() - t)
         return 2 * m * k * n * repeats / best / 1e9
 
+    matmul = gflops(512, 64, 64)
+    flops = iteration_flops()
+    # Then one seed of this configuration, trained twice (the median of three calls after the
+    # first), at the FLOPs counted above: the fraction of the matmul's rate it reaches.
+    trained = []
+    for call in range(4):
+        run = pgax.train("ppo", "CartPole-v1", args.steps, seeds=1, seed=args.seed + call,
+                         evals=1, eval_episodes=2, progress=False, learning_rate=args.lr,
+                         **CONFIG)
+        trained.append(run.steps_per_second)
+    steps_per_s = sorted(trained[1:])[1]
+    achieved = steps_per_s * flops["per_env_step"] / 1e9
     return dict(library="pgax", mode="hardware", cores=os.cpu_count(),
-                matmul_gflops_512x64x64=gflops(512, 64, 64),
+                devices=len(jax.devices()), matmul_gflops_512x64x64=matmul,
                 matmul_gflops_1024x1024x1024=gflops(1024, 1024, 1024, repeats=4),
-                flops_per_iteration=iteration_flops())
+                flops_per_iteration=flops, training_steps_per_s=trained,
+                training_gflops=achieved, fraction_of_matmul=achieved / matmul)
 
 
 def profile(args):
