@@ -700,7 +700,7 @@ def test_trpo_solves_cartpole():
 @pytest.mark.learning
 def test_kl_pg_improves_on_its_reference_while_staying_close_to_it():
     reference = train("ppo", "CartPole-v1", 4096, seeds=1, num_envs=4, progress=False,
-                      evals=1, eval_episodes=32)
+                      evals=1, eval_episodes=32, preset="none")  # a weak policy
     kwargs = dict(seeds=2, progress=False, evals=2, eval_episodes=32,
                   reference_params=reference.params(0))
     careful = train("kl_pg", "CartPole-v1", 100_000, kl_coef=1.0, **kwargs)

@@ -95,7 +95,7 @@ def test_a_run_that_reached_its_target_stays_stopped_and_an_unfinished_one_is_no
 
 def test_a_checkpoint_of_another_run_is_refused_by_name(tmp_path):
     train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, **dict(COMPILED, evals=1))
-    differs = r"its learning_rate is 0\.001, this run's is 0\.0005"
+    differs = r"its learning_rate is 0\.002, this run's is 0\.0005"  # CartPole's preset: 2e-3
     with pytest.raises(CheckpointError, match=differs):
         train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,
               learning_rate=5e-4, **dict(COMPILED, evals=1))
@@ -174,7 +174,8 @@ def test_a_resumed_host_run_keeps_its_agent_and_steps_and_starts_new_episodes(tm
     assert saved[2]["progress"]["runner"]["rng"][1] != saved[2]["progress"]["runner"]["rng"][0]
     for run in range(2):
         agent = jax.tree.map(lambda x, r=run: np.asarray(x)[r], resumed.final_state.agent)
-        assert int(agent.opt_state.count) == 2 * 8 * 4 * 4  # 16 iterations × 4 × 4 steps
+        # 16 iterations × 4 epochs × CartPole's preset's 8 minibatches
+        assert int(agent.opt_state.count) == 2 * 8 * 4 * 8
         assert not np.array_equal(resumed.metrics["policy_loss"][8:, run],
                                   whole.metrics["policy_loss"][8:, run])
 
@@ -196,7 +197,7 @@ def test_the_cli_checkpoints_into_out_and_resumes(tmp_path):
     foreign = subprocess.run([*args, "--resume", "--learning-rate", "0.01"],
                              capture_output=True, text=True, timeout=300)
     assert foreign.returncode == 2
-    assert "its --learning-rate is 0.001" in foreign.stderr and "Traceback" not in foreign.stderr
+    assert "its --learning-rate is 0.002" in foreign.stderr and "Traceback" not in foreign.stderr
 
 
 def test_identity_ignores_config_fields_newer_than_the_checkpoint(tmp_path):

@@ -99,14 +99,15 @@ print(json.dumps([first, again, quiet, len(jax.devices()), len(caught),
     ("ppo", "HalfCheetah-v5", 3, [], 1),    # host runner: seeds one after another
     ("ppo", "CartPole-v1", 1, [], 1),       # one compiled program, too small to split
     ("a2c", "CartPole-v1", 1, ["--num-envs", "16", "--rollout-length", "128"], 1),
-    ("ppo", "CartPole-v1", 1, ["--num-envs", "16"], None),  # split over the devices
+    # split over the devices (CartPole's preset has 8 minibatches, too small to split)
+    ("ppo", "CartPole-v1", 1, ["--num-envs", "16", "--minibatches", "4"], None),
     ("ppo", "CartPole-v1", 3, [], None),    # vmapped seeds over one device per core
     ("ppo", "Breakout-MinAtar", 1, [], None),  # the preset's CNN gains from every core
     ("ppo", "ALE/Pong-v5", 1, [], None),    # the Nature CNN, on the host
 ])
 def test_the_cli_starts_xla_on_one_core_unless_seeds_run_side_by_side(algo, env, seeds, extra,
                                                                       chosen):
-    if extra == ["--num-envs", "16"] and len(os.sched_getaffinity(0)) < 2:
+    if "--num-envs" in extra and algo == "ppo" and len(os.sched_getaffinity(0)) < 2:
         pytest.skip("one core: nothing to split over")
     arguments = [algo, "--env", env, "--seeds", str(seeds), *extra]
     found = run_python(f"""
