@@ -42,7 +42,8 @@ def test_the_folder_loads_back_and_its_card_states_the_measured_return(saved_run
     assert metric["type"] == "mean_reward"
     assert metric["value"] == f"{report['return_mean']:.2f} +/- {report['return_std']:.2f}"
     assert metadata["model-index"][0]["results"][0]["dataset"]["name"] == "CartPole-v1"
-    assert "| learning_rate | 0.002 |" in card  # CartPole-v1's PPO preset and "![replay](replay.mp4)" in card
+    # The card's learning rate is CartPole-v1's PPO preset's.
+    assert "| learning_rate | 0.002 |" in card and "![replay](replay.mp4)" in card
     assert pgax.train  # the card's config is the run's, which pgax train --config reads
     from pgax.training.results import read_run_config
 
