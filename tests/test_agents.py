@@ -686,15 +686,13 @@ def test_trpo_refuses_a_fisher_subsample_larger_than_its_batch():
 
 @pytest.mark.learning
 def test_trpo_solves_cartpole():
-    # TRPO's defaults solve CartPole and then, like PPO's, may dip: of 32 seeds (2026-12-24,
-    # two base seeds × 16, an AMD CPU) every one's best of four evaluations was 492 or more,
-    # 29 ended at 475 or more and the lowest at 352. This pair reaches 500 and ends at 500 and
-    # 264 on that CPU (it ended above 475 on Intel ones, whose rounding differs). Random: ~22.
+    # TRPO's defaults solve CartPole and then, like PPO's, may dip: 7 of 48 seeds ended below
+    # 475 (lowest 289). CartPole's TRPO preset (20 critic epochs) ended at 500 on all of 96
+    # (2026-12-24, an AMD CPU; benchmarks/preset_seeds.py). Random: ~22.
     run = train("trpo", "CartPole-v1", 300_000, seeds=2, progress=False, evals=4,
                 eval_episodes=8)
     per_evaluation = run.eval_returns.mean(axis=-1)  # [evaluations, seeds]
-    assert per_evaluation.max(axis=0).min() >= 475, per_evaluation
-    assert run.eval_return_mean >= 300, per_evaluation
+    assert min(run.eval_return_per_seed) >= 475, per_evaluation
 
 
 @pytest.mark.learning

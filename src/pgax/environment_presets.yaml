@@ -11,6 +11,11 @@ CartPole-v1:
   ppo:
     minibatches: 8
     learning_rate: 2.0e-3
+  # The TRPO defaults (5 critic epochs) leave 7 of 48 seeds below 475 at 300k steps (lowest
+  # 289), with λ 0.98, 10 critic epochs or 500k steps still 1-6 of 48; 20 critic epochs (the
+  # zoo's MuJoCo count) leave none of 96, in 45 % more training time.
+  trpo:
+    epochs: 20
 
 Pendulum-v1:
   # 3 seeds × 300k steps: −164 / −137 / −158 (the PPO defaults alone: about −580).

@@ -23,8 +23,8 @@ settings are applied under the user's own overrides, which always win. "none" ap
   Adam 5e-4, the MinAtar CNN (Young & Tian 2019; PureJaxRL's and rejax's MinAtar configs).
 
 Over a family's settings lie an environment's own where pgax ships them
-(environment_presets.yaml: PPO on CartPole-v1 and Pendulum-v1, ...), skipped with preset
-"none".
+(environment_presets.yaml: PPO and TRPO on CartPole-v1, PPO on Pendulum-v1, ...), skipped
+with preset "none".
 
 Other algorithms take the family's environment-side settings (normalisation, torso, entropy)
 and keep their own optimisation defaults, except A2C on Atari (16 envs × 5 steps, RMSprop 7e-4,
