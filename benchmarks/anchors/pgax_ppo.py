@@ -96,8 +96,9 @@ def hardware(args):
 
     matmul = gflops(512, 64, 64)
     flops = iteration_flops()
-    # Then one seed of this configuration, trained twice (the median of three calls after the
-    # first), at the FLOPs counted above: the fraction of the matmul's rate it reaches.
+    # Then one seed of this configuration, trained four times (the first call compiles; the
+    # median of the other three), at the FLOPs counted above: the fraction of the matmul's
+    # rate it reaches.
     trained = []
     for call in range(4):
         run = pgax.train("ppo", "CartPole-v1", args.steps, seeds=1, seed=args.seed + call,

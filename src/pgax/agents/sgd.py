@@ -206,5 +206,3 @@ def sequence_epochs(step, state, whole, carries, key, config, unroll: bool = Fal
     else:
         orders = jnp.broadcast_to(jnp.arange(count), (config.epochs, count))
     return jax.lax.scan(epoch, state, orders, unroll=unroll)
-
-
