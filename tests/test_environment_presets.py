@@ -19,8 +19,10 @@ def test_an_environments_own_settings_lie_over_its_familys_and_under_the_users()
     assert presets.overrides_for("CartPole-v1", "a2c", None, {}) == {}
     for settings in presets.environment_presets().values():  # every field is a real one
         for algo, fields in settings.items():
-            pgax.agents.make_config(algo, **{k: v for k, v in fields.items() if k != "steps"})
+            pgax.agents.make_config(algo, **{k: v for k, v in fields.items()
+                                             if k not in ("steps", "shortfall")})
             assert isinstance(fields.get("steps", 1), int)
+            assert isinstance(fields.get("shortfall", ""), str)
 
 
 @pytest.mark.parametrize("algo", ["ppo", "a2c", "trpo"])
@@ -89,7 +91,8 @@ DOCUMENTED_RETURN = {"CartPole-v1": 475.0, "Pendulum-v1": -250.0, "MountainCar-v
                      "MemoryChain": 0.9, "Catch-bsuite": 0.8}
 
 SHIPPED = [(env, algo) for env, algos in presets.environment_presets().items()
-           for algo in algos if env in DOCUMENTED_RETURN]
+           for algo, fields in algos.items()
+           if env in DOCUMENTED_RETURN and "shortfall" not in fields]
 
 
 SEEDS_IN_CI = {"Breakout-MinAtar": 1}
@@ -139,6 +142,48 @@ def test_no_flags_reach_the_documented_return(env, algo):
     run = pgax.train(algo, env, presets.steps_for(env, algo), seeds=seeds, progress=False,
                      callbacks=stop)
     assert min(run.eval_return_per_seed) >= threshold, (run.eval_steps, run.eval_return_per_seed)
+
+
+def test_a_known_shortfall_is_said_where_the_shipped_settings_are_used():
+    # TRPO on Breakout-MinAtar has an entry that sets nothing and says why; it takes the
+    # minatar family's settings and is not among the cases held to the documented return.
+    note = presets.shortfall("Breakout-MinAtar", "trpo")
+    assert note.startswith("No TRPO settings") and "Breakout-MinAtar" in note
+    assert "\n" not in note and "  " not in note  # the YAML's folded lines, one sentence
+    assert presets.overrides_for("Breakout-MinAtar", "trpo", None, {}) == {
+        "torso": "minatar_cnn"}
+    assert presets.steps_for("Breakout-MinAtar", "trpo") == presets.DEFAULT_STEPS
+    assert ("Breakout-MinAtar", "trpo") not in SHIPPED
+    assert ("Breakout-MinAtar", "ppo") in SHIPPED
+    assert presets.shortfall("Breakout-MinAtar", "ppo") is None
+    assert presets.shortfall("CartPole-v1", "trpo") is None
+    # Atari's settings are published ones pgax has not measured, whatever the algorithm.
+    for env in ("ALE/Pong-v5", "gymnasium:ALE/Breakout-v5", "PongNoFrameskip-v4"):
+        assert presets.shortfall(env, "a2c") == presets.ATARI_SHORTFALL
+    # Nothing shipped applies with --preset none or another family's preset.
+    assert presets.shortfall("Breakout-MinAtar", "trpo", "none") is None
+    assert presets.shortfall("ALE/Pong-v5", "ppo", "classic") is None
+    assert presets.shortfall("Breakout-MinAtar", "trpo", "minatar") == note
+
+
+def test_pgax_train_prints_the_shortfall_before_training(monkeypatch, capsys, tmp_path):
+    from pgax import cli
+
+    trained = []
+    monkeypatch.setattr(cli, "run_train", lambda algo, options: trained.append(options.env))
+    monkeypatch.setattr(cli, "choose_xla_cores", lambda algo, options: None)
+    assert cli.main(["train", "trpo", "--env", "Breakout-MinAtar"]) == 0
+    assert trained == ["Breakout-MinAtar"]
+    assert capsys.readouterr().err.strip() == \
+        "pgax: note: " + presets.shortfall("Breakout-MinAtar", "trpo")
+    cli.main(["train", "ppo", "--env", "Breakout-MinAtar"])
+    cli.main(["train", "trpo", "--env", "Breakout-MinAtar", "--preset", "none"])
+    assert capsys.readouterr().err == ""
+    # A config file's settings are its own: no note for the run it repeats.
+    config = tmp_path / "config.yaml"
+    config.write_text("algo: trpo\nenv: Breakout-MinAtar\nconfig: {}\n")
+    cli.main(["train", "--config", str(config)])
+    assert capsys.readouterr().err == "" and trained[-1] == "Breakout-MinAtar"
 
 
 @pytest.mark.parametrize("algo, expected", [

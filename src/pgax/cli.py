@@ -912,6 +912,20 @@ def parse_train(argv: list[str]):
     return algo, validated(options)
 
 
+def shortfall_note(algo: str, options, argv: list[str]) -> str | None:
+    """What the shipped settings of ALGO on --env are known to lack (pgax.presets.shortfall),
+    for a run that uses them: not for a run of a config file (--config, --from), whose
+    settings are its own."""
+    from pgax import presets
+
+    if any(a.split("=")[0] in ("--config", "--from") for a in argv):
+        return None
+    if not isinstance(options.env, str):
+        return None
+    return presets.shortfall(options.env, algo, None if options.preset == "auto"
+                             else options.preset)
+
+
 def refuse_empty_out(rest: list[str]) -> None:
     """`--out ""` (which a Path would read as the current directory) is refused."""
     for index, argument in enumerate(rest):
@@ -1032,6 +1046,9 @@ def main(argv: list[str] | None = None) -> int:
                 fields = _fields_of_command(train_command(argv[1]))
             algo, options = parse_train(argv[1:])
             fields = _fields_of_command(train_command(algo))
+            note = shortfall_note(algo, options, argv[1:])
+            if note:
+                print(f"pgax: note: {note}", file=sys.stderr)
             choose_xla_cores(algo, options)
             run_train(algo, options)
             return 0

@@ -2,7 +2,9 @@
 # (pgax.presets: classic, mujoco, atari, minatar) and under the user's own flags, so that
 # `pgax train ALGO --env ID` with no other flag reaches the return BENCHMARKS.md documents.
 # Keys are environment ids as pgax names them (a "gymnasium:" or "envpool:" prefix is
-# dropped), then algorithms, then config fields (network fields included).
+# dropped), then algorithms, then config fields (network fields included), `steps` (the
+# budget `pgax train` runs without --steps) and `shortfall` (a sentence `pgax train` prints
+# where the shipped settings are known not to reach the documented return).
 
 CartPole-v1:
   # The PPO defaults (4 minibatches of 256, Adam 1e-3) leave 7 of 80 seeds below 475 at the
@@ -148,6 +150,14 @@ Breakout-MinAtar:
     entropy_coef: 0.044
     gae_lambda: 0.8
     value_coef: 0.75
+  # No TRPO settings reach 10 here: twenty tried (larger trust regions, batches large and
+  # small, entropy bonuses, damping, shared and separate torsos, an MLP) stay at 5-7
+  # (benchmarks/results/trpo_breakout_minatar_attempts.json). `pgax train` prints this.
+  trpo:
+    shortfall: >-
+      No TRPO settings pgax has tried reach a return of 10 on Breakout-MinAtar (twenty
+      plateau at 5-7; see BENCHMARKS.md in pgax's repository); this run uses the minatar
+      family's settings, and ppo or a2c reach 10 with theirs.
 
 Catch-bsuite:
   # A2C's defaults (8 envs × 5 steps) left 3 of 32 seeds below 0.8 at 300k steps (one at 0.0);

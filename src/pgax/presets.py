@@ -177,6 +177,28 @@ def overrides_for(env, algo: str, name: str | None, overrides: dict) -> dict:
     return chosen
 
 
+ATARI_SHORTFALL = (
+    "pgax's settings for Atari (the RL Baselines3 Zoo's published ones for ppo and a2c) have "
+    "not yet been measured with pgax to a game's published score (10M steps; see "
+    "BENCHMARKS.md in pgax's repository).")
+
+
+def shortfall(env, algo: str, name: str | None = None) -> str | None:
+    """One sentence on what `pgax train ALGO --env ID` is known to lack with its shipped
+    settings, or None. From environment_presets.yaml's `shortfall` entry of the environment
+    and algorithm (TRPO on Breakout-MinAtar: no settings tried reach the documented return),
+    and for the atari family, whose settings pgax has not measured to a game's score. None
+    with --preset none (nothing shipped applies) and wherever no shortfall is recorded."""
+    if not _own_presets_apply(env, name):
+        return None
+    recorded = environment_presets().get(parse(env).name, {}).get(algo, {}).get("shortfall")
+    if recorded:
+        return " ".join(str(recorded).split())
+    if family(env) == "atari":
+        return ATARI_SHORTFALL
+    return None
+
+
 def whole_episode_rollouts(env, algo: str, chosen: dict) -> dict:
     """{"rollout_length": L} where `algo` learns from whole episodes (its config's EPISODIC)
     and its rollouts, as `chosen` sets them or by default, are shorter than `env`'s time limit
