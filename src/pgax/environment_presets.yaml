@@ -150,14 +150,14 @@ Breakout-MinAtar:
     entropy_coef: 0.044
     gae_lambda: 0.8
     value_coef: 0.75
-  # No TRPO settings reach 10 here: twenty tried (larger trust regions, batches large and
-  # small, entropy bonuses, damping, shared and separate torsos, an MLP) stay at 5-7
-  # (benchmarks/results/trpo_breakout_minatar_attempts.json). `pgax train` prints this.
+  # No TRPO settings reach 10 here: of twenty tried (larger trust regions, batches large and
+  # small, entropy bonuses, damping, shared and separate torsos, an MLP) each left most seeds
+  # at 5-7 (benchmarks/results/trpo_breakout_minatar_attempts.json). `pgax train` prints this.
   trpo:
     shortfall: >-
-      No TRPO settings pgax has tried reach a return of 10 on Breakout-MinAtar (twenty
-      plateau at 5-7; see BENCHMARKS.md in pgax's repository); this run uses the minatar
-      family's settings, and ppo or a2c reach 10 with theirs.
+      No TRPO settings pgax has tried reach a return of 10 on Breakout-MinAtar (of twenty
+      tried, each left most seeds at 5-7; see BENCHMARKS.md in pgax's repository); this run
+      uses the minatar family's settings, and ppo or a2c reach 10 with theirs.
 
 Catch-bsuite:
   # A2C's defaults (8 envs × 5 steps) left 3 of 32 seeds below 0.8 at 300k steps (one at 0.0);
