@@ -51,6 +51,30 @@ def build(algo, env_id, seed):
     return model, env
 
 
+def curve_callback(env_id, seed, train_env, every, episodes, curve):
+    """Every `every` steps, the mean of `episodes` greedy episodes on an environment of its own
+    with the training run's observation statistics copied in and frozen, appended to `curve`
+    as {"steps", "return"}. The training environment and its statistics are not touched."""
+    import copy
+
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    evaluation = VecNormalize(make_vec_env(env_id, n_envs=1, seed=seed + 10_000),
+                              training=False, norm_reward=False, gamma=0.99)
+
+    class Curve(BaseCallback):
+        def _on_step(self):
+            if self.num_timesteps % every < train_env.num_envs:
+                evaluation.obs_rms = copy.deepcopy(train_env.obs_rms)
+                returns, _ = evaluate_policy(self.model, evaluation, n_eval_episodes=episodes,
+                                             deterministic=True, return_episode_rewards=True)
+                curve.append({"steps": self.num_timesteps,
+                              "return": float(sum(returns) / len(returns))})
+            return True
+
+    return Curve()
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--algo", choices=["trpo", "a2c"], required=True)
@@ -58,12 +82,20 @@ def main():
     p.add_argument("--steps", type=int, default=1_000_000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--eval-every", type=int, default=0,
+                   help="also evaluate every N steps (greedy episodes on a separate env with "
+                   "the training statistics frozen) and record the curve; 0: only at the end")
     p.add_argument("--json", default=None)
     args = p.parse_args()
     torch.set_num_threads(1)
     model, env = build(args.algo, args.env, args.seed)
+    curve = []
+    callback = None
+    if args.eval_every:
+        callback = curve_callback(args.env, args.seed, env, args.eval_every, args.episodes,
+                                  curve)
     started = time.time()
-    model.learn(total_timesteps=args.steps)
+    model.learn(total_timesteps=args.steps, callback=callback)
     learn_s = time.time() - started
     env.training, env.norm_reward = False, False  # frozen statistics, raw returns
     returns, _ = evaluate_policy(model, env, n_eval_episodes=args.episodes,
@@ -72,6 +104,7 @@ def main():
         library="sb3-contrib" if args.algo == "trpo" else "stable-baselines3",
         algo=args.algo, env=args.env, seed=args.seed, steps=model.num_timesteps,
         final_return=float(sum(returns) / len(returns)), episode_returns=list(map(float, returns)),
+        eval_curve=curve,
         steps_per_s=model.num_timesteps / learn_s, learn_s=learn_s,
         versions={m: version(m) for m in ("sb3_contrib", "stable_baselines3", "torch",
                                           "gymnasium", "mujoco")},
