@@ -3,7 +3,7 @@ that pgax's mujoco preset copies (pgax/presets.py): the anchor of benchmarks/muj
 the sb3 venv (CPU torch, one thread).
 
     benchmarks/.venvs/sb3/bin/python benchmarks/anchors/sb3_mujoco_returns.py \
-        --algo trpo --env Hopper-v5 --seed 0 [--steps 1000000] [--json F]
+        --algo trpo --env Hopper-v5 --seed 0 [--steps 1000000] [--eval-every N] [--json F]
 
 TRPO: the RL Baselines3 Zoo's (hyperparams/trpo.yml): 2 envs × 1024 steps, δ 0.01, 25 CG
 steps, damping 0.1, 20 critic epochs over minibatches of 128 with Adam 1e-3, γ 0.99, λ 0.95,
