@@ -183,7 +183,8 @@ def test_pgax_train_prints_the_shortfall_before_training(monkeypatch, capsys, tm
     config = tmp_path / "config.yaml"
     config.write_text("algo: trpo\nenv: Breakout-MinAtar\nconfig: {}\n")
     cli.main(["train", "--config", str(config)])
-    assert capsys.readouterr().err == "" and trained[-1] == "Breakout-MinAtar"
+    cli.main(["train", "trpo", f"--config={config}"])
+    assert capsys.readouterr().err == "" and trained[-2:] == ["Breakout-MinAtar"] * 2
 
 
 @pytest.mark.parametrize("algo, expected", [

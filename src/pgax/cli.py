@@ -918,9 +918,7 @@ def shortfall_note(algo: str, options, argv: list[str]) -> str | None:
     settings are its own."""
     from pgax import presets
 
-    if any(a.split("=")[0] in ("--config", "--from") for a in argv):
-        return None
-    if not isinstance(options.env, str):
+    if _run_file_first(argv)[1][:1] in (["--config"], ["--from"]):
         return None
     return presets.shortfall(options.env, algo, None if options.preset == "auto"
                              else options.preset)
