@@ -105,24 +105,27 @@ def test_bad_parameterisations_name_the_field():
         nets.ActionFeatureSoftmax(lambda o: jnp.eye(2), 2, initial_theta=(0.0,))
 
 
+@pytest.mark.parametrize("module", ["SlicedConv", "SpaceToDepthConv"])
 @pytest.mark.parametrize(("size", "stride", "height", "width"),
-                         [(8, 4, 84, 84), (4, 2, 20, 20), (3, 1, 7, 9), (3, 2, 10, 11)])
-def test_sliced_convolution_is_the_valid_convolution(size, stride, height, width):
-    from pgax.nets.networks import SlicedConv
+                         [(8, 4, 84, 84), (4, 2, 20, 20), (3, 1, 7, 9), (3, 2, 10, 11),
+                          (4, 2, 21, 23), (8, 4, 87, 90)])
+def test_sliced_and_space_to_depth_convolutions_are_the_valid_convolution(
+        module, size, stride, height, width):
+    from pgax.nets import networks
 
     x = jax.random.normal(jax.random.PRNGKey(0), (3, height, width, 5))
-    sliced = SlicedConv(7, size, stride)
-    params = sliced.init(jax.random.PRNGKey(1), x)
+    conv = getattr(networks, module)(7, size, stride)
+    params = conv.init(jax.random.PRNGKey(1), x)
     params = jax.tree.map(lambda p: p + 0.1, params)  # a non-zero bias too
     reference = nn.Conv(7, (size, size), (stride, stride), padding="VALID").apply(params, x)
-    out = sliced.apply(params, x)
+    out = conv.apply(params, x)
     assert out.shape == reference.shape
     np.testing.assert_allclose(out, reference, rtol=1e-5, atol=1e-5)
     # ... and so is its gradient with respect to the kernel and the input.
     def loss(module, params, x):
         return jnp.sum(jnp.sin(module.apply(params, x)))
 
-    mine = jax.grad(loss, argnums=(1, 2))(sliced, params, x)
+    mine = jax.grad(loss, argnums=(1, 2))(conv, params, x)
     theirs = jax.grad(loss, argnums=(1, 2))(
         nn.Conv(7, (size, size), (stride, stride), padding="VALID"), params, x)
     for a, b in zip(jax.tree.leaves(mine), jax.tree.leaves(theirs), strict=True):
@@ -223,3 +226,29 @@ def test_the_dense_layers_weight_gradient_is_plain_differentiation_with_a_materi
     a, b = jnp.ones((2, 3, 4)), jnp.ones((2, 4, 5))
     np.testing.assert_array_equal(dense_dot_general(a, b, (((2,), (1,)), ((0,), (0,)))),
                                   jnp.full((2, 3, 5), 4.0))
+
+
+def test_nature_cnn_programs_get_the_convolution_options_and_their_numbers():
+    """The Nature CNN's programs are compiled with XLA options that leave convolutions to
+    XLA's own kernels (pgax._xla); other networks' programs get none. The options change
+    which kernels run, not the function: the gradient matches the one compiled without them."""
+    from pgax import _xla
+    from pgax.nets.networks import CNNTorso, NetworkConfig
+
+    assert _xla.compiler_options(NetworkConfig()) == {}
+    assert _xla.compiler_options(NetworkConfig(torso="minatar_cnn")) == {}
+    options = _xla.compiler_options(NetworkConfig(torso="nature_cnn"))
+    assert options == _xla.CONVOLUTION_COMPILER_OPTIONS  # this jaxlib accepts them
+
+    torso = CNNTorso("nature")
+    frames = jax.random.randint(jax.random.PRNGKey(0), (4, 84, 84, 4), 0, 256).astype(jnp.uint8)
+    params = torso.init(jax.random.PRNGKey(1), frames)
+
+    def loss(params, frames):
+        return jnp.sum(jnp.sin(torso.apply(params, frames)))
+
+    gradient = jax.grad(loss)
+    with_options = jax.jit(gradient, compiler_options=options)(params, frames)
+    without = jax.jit(gradient)(params, frames)
+    for a, b in zip(jax.tree.leaves(with_options), jax.tree.leaves(without), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4 * float(np.abs(b).max()))

@@ -74,6 +74,45 @@ def has_avx512() -> bool:
         return False
 
 
+# XLA's CPU backend hands dots, reductions and convolutions to YNNPACK by default. Its
+# convolutions, and above all the dilated ones in a strided convolution's gradient, were
+# several times slower than XLA's own here: the Nature CNN's gradient on 256 frames took
+# 269–283 ms with YNNPACK's and 73–84 ms with XLA's (space-to-depth layers;
+# benchmarks/cnn_gradient.py, BENCHMARKS.md).
+# These options keep YNNPACK's dots and reductions and leave convolutions to XLA. They are
+# given per program (jax.jit's compiler_options), to the programs of networks with such
+# layers only, so no other program changes.
+CONVOLUTION_COMPILER_OPTIONS = {
+    "xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_DOT,LIBRARY_FUSION_TYPE_REDUCE"}
+
+
+def compiler_options(network) -> dict:
+    """`jax.jit`'s compiler_options for the programs of a network (a `NetworkConfig`):
+    CONVOLUTION_COMPILER_OPTIONS for the Nature CNN when JAX runs on the CPU and its XLA
+    knows them, else none."""
+    if getattr(network, "torso", None) != "nature_cnn":
+        return {}
+    return dict(CONVOLUTION_COMPILER_OPTIONS) if _convolution_options_apply() else {}
+
+
+@functools.cache
+def _convolution_options_apply() -> bool:
+    """Whether the backend is the CPU and its XLA accepts CONVOLUTION_COMPILER_OPTIONS (an
+    experimental option, which a later jaxlib may rename: the programs then compile as XLA
+    would, slower, instead of failing)."""
+    import jax
+    import jax.numpy as jnp
+
+    if jax.default_backend() != "cpu":
+        return False
+    try:
+        jax.jit(jnp.sin).lower(jnp.zeros(2)).compile(
+            compiler_options=CONVOLUTION_COMPILER_OPTIONS)
+    except Exception:  # any refusal means: compile without them
+        return False
+    return True
+
+
 def default_flags(cores: int | None = None) -> str:
     """pgax's XLA flags for a backend on `cores` cores (default: every usable one)."""
     cores = min(usable_cores() or 1, cores or usable_cores() or 1)

@@ -117,33 +117,93 @@ class MLPTorso(nn.Module):
         return x
 
 
-class SlicedConv(nn.Module):
-    """A VALID convolution, y[n, p, q] = Σ_{i,j,c} x[n, s·p + i, s·q + j, c] K[i, j, c] + b,
-    computed as one matmul of the stacked strided slices x[:, i::s, j::s, :] (im2col) with K
-    reshaped to [k·k·C, F]. Its parameters are nn.Conv's ("kernel" [k, k, C, F], "bias").
-
-    Why: XLA's CPU backend computes this matmul and its gradient faster than its own
-    convolution; the Nature CNN's gradient on 256 frames took 0.28–0.34 s against 0.44–0.48 s
-    for lax.conv (the same numbers to float32 rounding; `tests/test_nets.py`).
-    """
+class ValidConv(nn.Module):
+    """What the two VALID convolutions below share: nn.Conv's fields and parameters ("kernel"
+    [k, k, C, F], "bias"), so either reads the other's checkpoints."""
 
     features: int
     size: int
     stride: int
     kernel_init: Callable = nn.initializers.lecun_normal()
 
+    def parameters(self, channels: int):
+        k = self.size
+        return (self.param("kernel", self.kernel_init, (k, k, channels, self.features)),
+                self.param("bias", nn.initializers.zeros, (self.features,)))
+
+
+class SlicedConv(ValidConv):
+    """A VALID convolution, y[n, p, q] = Σ_{i,j,c} x[n, s·p + i, s·q + j, c] K[i, j, c] + b,
+    computed as one matmul of the stacked strided slices x[:, i::s, j::s, :] (im2col) with K
+    reshaped to [k·k·C, F]. Its parameters are nn.Conv's ("kernel" [k, k, C, F], "bias").
+
+    Why: with XLA's default options (YNNPACK's convolutions on the CPU) this matmul and its
+    gradient are faster than lax.conv; the MinAtar CNN uses it, and the Nature CNN
+    `SpaceToDepthConv` (the same numbers to float32 rounding; `tests/test_nets.py`).
+    """
+
     @nn.compact
     def __call__(self, x):
         k, s = self.size, self.stride
-        channels = x.shape[-1]
-        kernel = self.param("kernel", self.kernel_init, (k, k, channels, self.features))
-        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        kernel, bias = self.parameters(x.shape[-1])
         rows = (x.shape[-3] - k) // s + 1
         cols = (x.shape[-2] - k) // s + 1
         patches = jnp.concatenate(
             [x[..., i:i + s * (rows - 1) + 1:s, j:j + s * (cols - 1) + 1:s, :]
              for i in range(k) for j in range(k)], axis=-1)
-        return patches @ kernel.reshape(k * k * channels, self.features) + bias
+        return patches @ kernel.reshape(-1, self.features) + bias
+
+
+def space_to_depth(x, block: int):
+    """[N, H, W, C] → [N, H/b, W/b, b·b·C]: each b×b block of pixels becomes one pixel whose
+    channels are the block's (row, column, channel) in that order (H and W multiples of b)."""
+    n, h, w, c = x.shape
+    x = x.reshape(n, h // block, block, w // block, block, c)
+    return x.transpose(0, 1, 3, 2, 4, 5).reshape(n, h // block, w // block, block * block * c)
+
+
+def kernel_to_depth(kernel, block: int):
+    """A [k, k, C, F] kernel as the [k/b, k/b, b·b·C, F] kernel that convolves the
+    `space_to_depth(x, b)` input with stride 1: K'[a, c, (i, j, ch)] = K[b·a + i, b·c + j, ch]."""
+    k, _, channels, features = kernel.shape
+    kernel = kernel.reshape(k // block, block, k // block, block, channels, features)
+    return kernel.transpose(0, 2, 1, 3, 4, 5).reshape(
+        k // block, k // block, block * block * channels, features)
+
+
+class SpaceToDepthConv(ValidConv):
+    """A VALID convolution, y[n, p, q] = Σ_{i,j,c} x[n, s·p + i, s·q + j, c] K[i, j, c] + b, by
+    `lax.conv_general_dilated`; where the stride s > 1 divides the kernel size k it runs as the
+    stride-1 convolution of `space_to_depth(x, s)` with `kernel_to_depth(K, s)`, the same sum
+    over the same products. Its parameters are nn.Conv's ("kernel" [k, k, C, F], "bias").
+
+    Why: the gradient of a strided convolution contains an input-dilated convolution (the
+    gradient with respect to x) and a kernel-dilated one (with respect to K), which XLA's CPU
+    backend computes several times slower than undilated ones; after space-to-depth there are
+    none. The Nature CNN's gradient on 256 frames took 73–84 ms this way against 135–142 ms for
+    `SlicedConv` and 110–119 ms for strided lax.conv, in programs compiled with
+    `pgax._xla.CONVOLUTION_COMPILER_OPTIONS`, and 269–283 ms without them
+    (benchmarks/cnn_gradient.py, BENCHMARKS.md; tests/test_nets.py checks the numbers).
+    """
+
+    @nn.compact
+    def __call__(self, x):
+        k, s = self.size, self.stride
+        kernel, bias = self.parameters(x.shape[-1])
+        if s > 1 and k % s == 0:
+            rows = (x.shape[-3] - k) // s + 1
+            cols = (x.shape[-2] - k) // s + 1
+            # Rows and columns past the last window's end take part in no output.
+            x = x[..., : s * (rows - 1) + k, : s * (cols - 1) + k, :]
+            lead = x.shape[:-3]
+            x = space_to_depth(x.reshape((-1, *x.shape[-3:])), s)
+            x = x.reshape((*lead, *x.shape[-3:]))
+            kernel, s = kernel_to_depth(kernel, s), 1
+        lead = x.shape[:-3]
+        y = jax.lax.conv_general_dilated(
+            x.reshape((-1, *x.shape[-3:])), kernel.astype(x.dtype), (s, s), "VALID",
+            dimension_numbers=("NHWC", "HWIO", "NHWC"))
+        return y.reshape((*lead, *y.shape[-3:])) + bias
 
 
 class CNNTorso(nn.Module):
@@ -166,10 +226,15 @@ class CNNTorso(nn.Module):
         else:
             layers = ((16, 3, 1),)
             dense = 128
+        # The MinAtar CNN's one 3×3 stride-1 layer is as fast as slices without compiler
+        # options (its gradient on 1024 observations: 5.7–5.9 ms, against 5.4–5.6 ms for
+        # lax.conv with pgax._xla.CONVOLUTION_COMPILER_OPTIONS and 7.3–8.0 ms without them;
+        # benchmarks/cnn_gradient.py --minatar), so its programs need none.
+        conv = SpaceToDepthConv if self.kind == "nature" else SlicedConv
         for index, (features, size, stride) in enumerate(layers):
             # Named as nn.Conv names them, so parameters and checkpoints keep their paths.
-            x = SlicedConv(features, size, stride, kernel_init=_orthogonal(2**0.5),
-                           name=f"Conv_{index}")(x)
+            x = conv(features, size, stride, kernel_init=_orthogonal(2**0.5),
+                     name=f"Conv_{index}")(x)
             x = nn.relu(x)
         x = x.reshape((*x.shape[:-3], -1))
         return nn.relu(nn.Dense(dense, kernel_init=_orthogonal(2**0.5))(x))

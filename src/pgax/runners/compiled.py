@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pgax._xla import compiler_options
 from pgax.agents.base import ActorCriticAgent, AgentState, Batch
 from pgax.core import data_parallel
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
@@ -466,10 +467,12 @@ class CompiledTraining:
                 self.step_chunk = jax.jit(self._chunk_function, donate_argnums=0,
                                           **devices.jit_kwargs(sharding, 2))
             else:
+                options = compiler_options(runner.config.network)
                 self.step_chunk = IteratedChunk(
                     jax.jit(over_runs(train_iteration, 1), donate_argnums=0,
-                            **devices.jit_kwargs(sharding, 1)),
-                    jax.jit(over_runs(evaluate, 2), **devices.jit_kwargs(sharding, 2)),
+                            compiler_options=options, **devices.jit_kwargs(sharding, 1)),
+                    jax.jit(over_runs(evaluate, 2), compiler_options=options,
+                            **devices.jit_kwargs(sharding, 2)),
                     schedule.chunk)
         # The starting point (initial state and evaluation keys) of this seed and these swept
         # values, kept on disk beside the programs: a fresh process with a warm cache then

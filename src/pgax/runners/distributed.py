@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pgax import env_ids
+from pgax._xla import compiler_options
 from pgax.errors import ConfigError
 from pgax.runners.protocol import episode_metrics
 
@@ -65,7 +66,8 @@ class CompiledSource:
         runner, _ = make_runner(env, config)
         self.agent = runner.agent
         self.state = runner.init(jax.random.PRNGKey(seed), 1)
-        self._rollout = jax.jit(runner.rollout)
+        self._rollout = jax.jit(runner.rollout,
+                                compiler_options=compiler_options(config.network))
 
     def collect(self, params):
         """(agent state acting with `params`, its rollout's Batch, (return sum, episodes,
@@ -87,7 +89,8 @@ class HostSource:
         self.runner = make_host_runner(env, config, seed=seed)
         self.agent = self.runner.agent
         self.state = self.runner.init(jax.random.PRNGKey(seed), 1)
-        self._batch = jax.jit(self.runner.batch)
+        self._batch = jax.jit(self.runner.batch,
+                              compiler_options=compiler_options(config.network))
 
     def collect(self, params):
         self.state.agent = self.state.agent._replace(params=params)
@@ -146,7 +149,8 @@ class GradientWorker(RolloutActor):
 
     def __init__(self, env, config, seed: int, compilation_cache=False):
         super().__init__(env, config, seed, compilation_cache)
-        self._gradient = jax.jit(self.source.agent.gradient)
+        self._gradient = jax.jit(self.source.agent.gradient, compiler_options=compiler_options(
+            self.source.agent.config.network))
 
     def work(self, params, version: int):
         """(flat gradient, the loss's metrics, episode tally, version of `params`)."""
@@ -231,12 +235,15 @@ class DistributedTraining:
 
             runner, self.env_name = make_runner(env, config)
             evaluate = jax.jit(lambda agent_state, key: runner.evaluate(
-                agent_state, key, eval_episodes, greedy=self.greedy_eval))
+                agent_state, key, eval_episodes, greedy=self.greedy_eval),
+                compiler_options=compiler_options(config.network))
         self.agent, self._evaluate = runner.agent, evaluate
+        options = compiler_options(self.agent.config.network)
         if self.sends == "gradients":
-            self._learn = jax.jit(lambda state, payload, key: self.agent.apply(state, payload))
+            self._learn = jax.jit(lambda state, payload, key: self.agent.apply(state, payload),
+                                  compiler_options=options)
         else:
-            self._learn = jax.jit(self.agent.update)
+            self._learn = jax.jit(self.agent.update, compiler_options=options)
 
     # ---- the protocol --------------------------------------------------------------------
 

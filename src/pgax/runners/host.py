@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pgax._xla import compiler_options
 from pgax.agents.base import ActorCriticAgent, AgentState, Batch
 from pgax.core.normalization import normalize, scale_reward, update_running_mean_std
 from pgax.envs.host import ActionMap, HostVectorEnv, steps_limit
@@ -166,8 +167,9 @@ class HostRunner:
         self.agent, self.envs = agent, envs
         self.action_map = ActionMap(agent.action_spec, envs.action_space)
         self.numpy_actor = NumpyPolicy.supports(agent)
-        self._act = jax.jit(self._act_step)
-        self._update = jax.jit(self._update_step)
+        options = compiler_options(agent.config.network)
+        self._act = jax.jit(self._act_step, compiler_options=options)
+        self._update = jax.jit(self._update_step, compiler_options=options)
         self.compiled_update = None  # the update program; runners of one run's seeds share it
 
     @property

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pgax import env_ids
+from pgax._xla import compiler_options
 from pgax.errors import ConfigError
 from pgax.training.compare import iqm
 
@@ -87,7 +88,9 @@ class TrainedAgent(_AgentAndState):
                               "(jax.random.PRNGKey(seed)).")
         policy = self._policy.get(greedy)
         if policy is None:
-            policy = self._policy[greedy] = jax.jit(_policy(self.agent, greedy))
+            policy = self._policy[greedy] = jax.jit(
+                _policy(self.agent, greedy),
+                compiler_options=compiler_options(self.agent.config.network))
         actions = np.asarray(policy(self.run_state(run), jnp.asarray(batch),
                                     jax.random.PRNGKey(0) if key is None else key))
         return actions[0] if single else actions.reshape((*observation.shape[:-len(shape)],
@@ -147,7 +150,9 @@ def _compiled_episodes(trained, agent_state, env, episodes, greedy, seed):
     runner, name = make_runner(env, trained.agent.config)
     check_same_spaces(trained, runner.agent, name)
     returns, lengths = jax.jit(lambda s, k: runner.evaluate(
-        s, k, episodes, greedy=greedy, lengths=True))(agent_state, jax.random.PRNGKey(seed))
+        s, k, episodes, greedy=greedy, lengths=True),
+        compiler_options=compiler_options(runner.agent.config.network))(
+            agent_state, jax.random.PRNGKey(seed))
     return jax.device_get(returns), jax.device_get(lengths)
 
 
@@ -236,7 +241,8 @@ def record_video(trained: TrainedAgent, path, env=None, episodes: int = 1,
                 "off-screen with MUJOCO_GL=egl or MUJOCO_GL=osmesa and that library "
                 "installed.") from error
         action_map = ActionMap(trained.agent.action_spec, environment.action_space)
-        policy = jax.jit(_raw_policy(trained.agent, greedy))
+        policy = jax.jit(_raw_policy(trained.agent, greedy),
+                         compiler_options=compiler_options(trained.agent.config.network))
         for episode in range(episodes):
             observation, _ = environment.reset(seed=seed + episode)
             frames.append(environment.render())
