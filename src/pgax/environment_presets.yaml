@@ -150,12 +150,12 @@ Breakout-MinAtar:
     entropy_coef: 0.044
     gae_lambda: 0.8
     value_coef: 0.75
-  # No TRPO settings reach 10 here: of twenty tried (larger trust regions, batches large and
-  # small, entropy bonuses, damping, shared and separate torsos, an MLP) each left most seeds
-  # at 5-7 (benchmarks/results/trpo_breakout_minatar_attempts.json). `pgax train` prints this.
+  # No TRPO settings reach 10 here: of twenty-two tried (larger trust regions, batches large
+  # and small, entropy bonuses, damping, shared and separate torsos, an MLP, 2M steps) each
+  # left most seeds at 5-7 (benchmarks/results/trpo_breakout_minatar_attempts.json). `pgax train` prints this.
   trpo:
     shortfall: >-
-      No TRPO settings pgax has tried reach a return of 10 on Breakout-MinAtar (of twenty
+      No TRPO settings pgax has tried reach a return of 10 on Breakout-MinAtar (of twenty-two
       tried, each left most seeds at 5-7; see BENCHMARKS.md in pgax's repository); this run
       uses the minatar family's settings, and ppo or a2c reach 10 with theirs.
 
