@@ -404,6 +404,38 @@ def test_unrolled_update_equals_the_looped_one():
         np.testing.assert_allclose(a, b, atol=1e-6)
 
 
+@pytest.mark.parametrize(("epochs", "minibatches"), [(1, 1), (2, 2)])
+def test_an_unrolled_update_has_no_loop_around_its_gradient_steps(epochs, minibatches):
+    # A2C's one epoch of one minibatch included: scan(unroll=True) of length 1 is still a
+    # while loop, inside which XLA's CPU backend ran the Nature CNN's kernel gradients ~20×
+    # slower (pgax.agents.sgd.loop). Unrolled, no scan holds a gradient (dot_general).
+    compiled, _ = make_runner("a2c", "CartPole-v1", num_envs=4, rollout_length=16,
+                              epochs=epochs, minibatches=minibatches)
+    state = compiled.init(jax.random.PRNGKey(0), 10)
+    _, batch, _ = jax.jit(compiled.rollout)(state)
+
+    def inner_jaxprs(params):
+        for value in params.values():
+            for item in value if isinstance(value, tuple | list) else (value,):
+                item = getattr(item, "jaxpr", item)  # a ClosedJaxpr's Jaxpr
+                if hasattr(item, "eqns"):
+                    yield item
+
+    def loops_with_dots(jaxpr):
+        found = 0
+        for eqn in jaxpr.eqns:
+            for inner in inner_jaxprs(eqn.params):
+                if eqn.primitive.name in ("scan", "while") and "dot_general" in str(inner):
+                    found += 1
+                found += loops_with_dots(inner)
+        return found
+
+    for unroll, expected in ((True, 0), (False, 1)):
+        jaxpr = jax.make_jaxpr(lambda s, b, k, u=unroll: compiled.agent.update(s, b, k, u))(
+            state.agent, batch, jax.random.PRNGKey(1)).jaxpr
+        assert (loops_with_dots(jaxpr) == 0) == (expected == 0), unroll
+
+
 def test_iqm_is_the_mean_of_the_middle_half():
     from pgax.api import Run
 

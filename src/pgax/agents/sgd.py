@@ -134,6 +134,22 @@ def epoch_orders(key, epochs: int, size: int):
     return permutation[positions]
 
 
+def loop(step, carry, xs, unroll: bool = False):
+    """`jax.lax.scan(step, carry, xs)`, or with `unroll` a Python loop over xs' leading axis,
+    whose outputs are stacked as scan's are: straight-line code with no while loop at all.
+    Why not scan's own `unroll=True`: a scan of length 1 stays a while loop (A2C's one epoch
+    of one minibatch), and inside one XLA's CPU backend gave the Nature CNN's kernel-gradient
+    convolutions a generic layout: A2C's update on 80 Atari frames took 763 ms, against 67 ms
+    before its convolutions were lax.conv (see `ActorCriticAgent.update`)."""
+    if not unroll:
+        return jax.lax.scan(step, carry, xs)
+    outputs = []
+    for index in range(jax.tree.leaves(xs)[0].shape[0]):
+        carry, out = step(carry, jax.tree.map(lambda x, i=index: x[i], xs))
+        outputs.append(out)
+    return carry, jax.tree.map(lambda *each: jnp.stack(each), *outputs)
+
+
 def flat_epochs(step, state, whole, key, config, unroll: bool = False):
     """`config.epochs` passes of `step(state, minibatch)` over a flat batch [N, ...] in
     `config.minibatches` shuffled minibatches; returns (state, metrics[epochs, minibatches])."""
@@ -146,14 +162,13 @@ def flat_epochs(step, state, whole, key, config, unroll: bool = False):
             lambda x: x[order].reshape((minibatches, -1, *x.shape[1:])), whole)
         if sums is not None:
             shuffled = shuffled._replace(sums=sums)
-        return jax.lax.scan(step, state, shuffled, unroll=unroll)
+        return loop(step, state, shuffled, unroll)
 
     if minibatches > 1:
         orders = epoch_orders(key, epochs, size)
     else:
         orders = jnp.broadcast_to(jnp.arange(size), (epochs, size))
-    return jax.lax.scan(epoch, state, (orders, minibatch_sums(whole, orders, minibatches)),
-                        unroll=unroll)
+    return loop(epoch, state, (orders, minibatch_sums(whole, orders, minibatches)), unroll)
 
 
 def minibatch_sums(whole, orders, minibatches: int):
@@ -198,11 +213,11 @@ def sequence_epochs(step, state, whole, carries, key, config, unroll: bool = Fal
         shuffled = jax.tree.map(split, sequences)
         shuffled = shuffled._replace(initial_carry=jax.tree.map(
             lambda c: c[order].reshape((minibatches, -1, *c.shape[1:])), starting))
-        return jax.lax.scan(step, state, shuffled, unroll=unroll)
+        return loop(step, state, shuffled, unroll)
 
     if minibatches > 1:
         orders = jax.vmap(lambda k: jax.random.permutation(k, count))(
             jax.random.split(key, config.epochs))
     else:
         orders = jnp.broadcast_to(jnp.arange(count), (config.epochs, count))
-    return jax.lax.scan(epoch, state, orders, unroll=unroll)
+    return loop(epoch, state, orders, unroll)
