@@ -1,8 +1,8 @@
-"""PPO on an Atari game through the host runner, against Stable-Baselines3 on the same settings:
-training steps per second, and the wall clock of a whole `pgax train` call.
+"""PPO (or A2C) on an Atari game through the host runner, against Stable-Baselines3 on the same
+settings: training steps per second, and the wall clock of a whole `pgax train` call.
 
-    python benchmarks/atari_ppo_speed.py [--env ALE/Pong-v5] [--iterations 6] [--no-anchor] \
-        [--json F]
+    python benchmarks/atari_ppo_speed.py [--algo ppo|a2c] [--env ALE/Pong-v5] [--iterations N] \
+        [--no-anchor] [--json F]
 
 pgax: the atari preset (8 envs × 128 steps, 4 epochs × 4 minibatches, one Nature CNN under
 both heads), one rollout and one update per iteration, timed apart. The first iteration
@@ -10,7 +10,9 @@ compiles and is not timed; steps/s is over the next `--iterations`. Then the who
 user makes it, twice, each in a fresh process (the second finds the compilation cache
 filled): `pgax train ppo --env ENV --steps N --seeds 1 --evals 1 --eval-episodes 1
 --no-progress` for the same N = 1024 × (iterations + 1) steps, which also plays one
-evaluation game at the end.
+evaluation game at the end. With `--algo a2c` both sides run the atari preset's A2C (the
+zoo's: 16 envs × 5 steps, RMSprop 7e-4, entropy 0.01, value weight 0.25), 75 iterations timed
+by default (6,000 steps) instead of PPO's 6.
 
 The anchor (benchmarks/anchors/sb3_atari_ppo.py, in the sb3 venv: `bash
 benchmarks/anchors/setup_venvs.sh sb3`) runs SB3's PPO with the RL Baselines3 Zoo's Atari
@@ -46,9 +48,9 @@ sys.path.insert(0, str(HERE / "anchors"))
 from _report import save, stamp  # noqa: E402
 
 
-def pgax_training(env_id: str, iterations: int) -> dict:
+def pgax_training(algo: str, env_id: str, iterations: int) -> dict:
     """Seconds per rollout and per update of the atari preset, after one compiling iteration."""
-    config = make_config("ppo", **presets.overrides_for(env_id, "ppo", None, {}))
+    config = make_config(algo, **presets.overrides_for(env_id, algo, None, {}))
     envs = make_host(env_id, config.num_envs, seed=0)
     agent = make_agent(config, action_spec_of(envs.action_space, envs.name),
                        envs.observation_shape)
@@ -79,11 +81,11 @@ def pgax_training(env_id: str, iterations: int) -> dict:
             "train_steps_per_s": steps * iterations / (sum(rollout_s) + sum(update_s))}
 
 
-def pgax_whole_call(env_id: str, steps: int) -> dict:
+def pgax_whole_call(algo: str, env_id: str, steps: int) -> dict:
     """Wall clock of `pgax train` in a fresh process, and the training figure it reports."""
     with tempfile.TemporaryDirectory() as out:
         pgax_script = str(Path(sys.executable).parent / "pgax")  # the venv's console script
-        command = [pgax_script, "train", "ppo", "--env", env_id, "--steps", str(steps),
+        command = [pgax_script, "train", algo, "--env", env_id, "--steps", str(steps),
                    "--seeds", "1", "--evals", "1", "--eval-episodes", "1",
                    "--no-progress", "--no-tensorboard", "--out", out]
         began = time.perf_counter()
@@ -95,10 +97,10 @@ def pgax_whole_call(env_id: str, steps: int) -> dict:
             "steps": results["steps"]}
 
 
-def sb3(env_id: str, iterations: int, threads: int) -> dict:
+def sb3(algo: str, env_id: str, iterations: int, threads: int) -> dict:
     with tempfile.NamedTemporaryFile(suffix=".json") as out:
-        subprocess.run([str(SB3_PYTHON), str(HERE / "anchors" / "sb3_atari_ppo.py"), "--env",
-                        env_id, "--iterations", str(iterations), "--torch-threads",
+        subprocess.run([str(SB3_PYTHON), str(HERE / "anchors" / "sb3_atari_ppo.py"), "--algo",
+                        algo, "--env", env_id, "--iterations", str(iterations), "--torch-threads",
                         str(threads), "--json", out.name], check=True,
                        stdout=subprocess.DEVNULL)
         return json.loads(Path(out.name).read_text())
@@ -106,18 +108,22 @@ def sb3(env_id: str, iterations: int, threads: int) -> dict:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--algo", choices=("ppo", "a2c"), default="ppo")
     parser.add_argument("--env", default="ALE/Pong-v5")
-    parser.add_argument("--iterations", type=int, default=6)
+    parser.add_argument("--iterations", type=int,
+                        help="iterations timed after the first (ppo 6, a2c 75)")
     parser.add_argument("--anchor", action=argparse.BooleanOptionalAction, default=True,
                         help="also run SB3 (default: on)")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
-    results = dict(stamp("benchmarks/atari_ppo_speed.py", sys.argv[1:]), env=args.env,
-                   loadavg_start=os.getloadavg()[0])
-    results["pgax"] = pgax_training(args.env, args.iterations)
+    args.iterations = args.iterations or (6 if args.algo == "ppo" else 75)
+    results = dict(stamp("benchmarks/atari_ppo_speed.py", sys.argv[1:]), algo=args.algo,
+                   env=args.env, loadavg_start=os.getloadavg()[0])
+    results["pgax"] = pgax_training(args.algo, args.env, args.iterations)
     steps = results["pgax"]["steps_per_iteration"] * (args.iterations + 1)
     # Twice: the first call may fill the compilation cache, the second finds it filled.
-    results["pgax_whole_call"] = [pgax_whole_call(args.env, steps) for _ in range(2)]
+    results["pgax_whole_call"] = [pgax_whole_call(args.algo, args.env, steps)
+                                  for _ in range(2)]
     print(f"pgax: {results['pgax']['train_steps_per_s']:.0f} training steps/s; "
           f"`pgax train` of {steps} steps: "
           + " s, then ".join(f"{c['process_s']:.1f}" for c in results["pgax_whole_call"])
@@ -126,7 +132,8 @@ def main():
         if not SB3_PYTHON.exists():
             sys.exit(f"{SB3_PYTHON} is missing; run `bash benchmarks/anchors/setup_venvs.sh "
                      "sb3`, or pass --no-anchor.")
-        results["sb3"] = sb3(args.env, args.iterations, len(os.sched_getaffinity(0)))
+        results["sb3"] = sb3(args.algo, args.env, args.iterations,
+                             len(os.sched_getaffinity(0)))
         ratio = results["pgax"]["train_steps_per_s"] / results["sb3"]["train_steps_per_s"]
         results["ratio_train_steps_per_s"] = ratio
         print(f"sb3: {results['sb3']['train_steps_per_s']:.0f} training steps/s, its process "
