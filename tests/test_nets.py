@@ -252,3 +252,15 @@ def test_nature_cnn_programs_get_the_convolution_options_and_their_numbers():
     without = jax.jit(gradient)(params, frames)
     for a, b in zip(jax.tree.leaves(with_options), jax.tree.leaves(without), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4 * float(np.abs(b).max()))
+
+
+def test_compiler_options_a_jaxlib_refuses_are_dropped_not_raised(monkeypatch):
+    # The option is experimental: should a later jaxlib rename it, the Nature CNN's programs
+    # compile with XLA's defaults (slower) instead of failing.
+    from pgax import _xla
+
+    monkeypatch.setattr(_xla, "CONVOLUTION_COMPILER_OPTIONS",
+                        {"xla_cpu_experimental_ynn_fusion_type": "NOT_A_FUSION_TYPE"})
+    assert _xla._convolution_options_apply.__wrapped__() is False
+    monkeypatch.setattr(_xla, "CONVOLUTION_COMPILER_OPTIONS", {"xla_no_such_option": True})
+    assert _xla._convolution_options_apply.__wrapped__() is False
