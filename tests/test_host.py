@@ -314,6 +314,29 @@ def test_a_mujoco_warning_is_printed_once_and_the_handler_restored():
     assert output.count("MuJoCo warning (shown once)") == 1
 
 
+def test_envpool_atari_is_the_atari_family_with_channels_last_frames():
+    # envpool's Atari ids ("Pong-v5") carry no "ALE/": the registry says which they are, so
+    # `pgax train ppo --env envpool:Pong-v5` gets the atari preset's Nature CNN, not an MLP on
+    # pixels; envpool stacks frames channels-first, and the CNN takes them channels-last.
+    pytest.importorskip("envpool")
+    from pgax import presets
+
+    assert presets.family("envpool:Pong-v5") == "atari"
+    assert presets.family("envpool:CartPole-v1") == "classic"
+    assert presets.family("envpool:Hopper-v4") == "mujoco"
+    envs = make_host("envpool:Pong-v5", 2, seed=0)
+    try:
+        assert envs.observation_shape == (84, 84, 4)
+        first = envs.reset()
+        assert first.shape == (2, 84, 84, 4) and first.dtype == np.uint8
+        raw = envs.env.reset()[0]  # envpool's own [2, 4, 84, 84]
+        assert raw.shape == (2, 4, 84, 84)
+        np.testing.assert_array_equal(envs._array(raw), np.moveaxis(raw, 1, -1))
+        assert envs.step(np.zeros(2, np.int64)).observations.shape == (2, 84, 84, 4)
+    finally:
+        envs.close()
+
+
 def test_envpool_next_step_resets_become_invalid_steps():
     pytest.importorskip("envpool")
     envs = make_host("envpool:CartPole-v1", 2, seed=0)

@@ -119,3 +119,14 @@ def _registered_gymnax_ids() -> tuple[str, ...]:
     gymnax = sys.modules.get("gymnax")
     registered = getattr(gymnax, "__dict__", {}).get("registered_envs")
     return tuple(registered) if isinstance(registered, list | tuple) else ()
+
+
+def is_envpool_atari(task: str) -> bool:
+    """Whether envpool's task `task` ("Pong-v5", ...) is one of its Atari games (False when
+    envpool is not installed)."""
+    try:
+        from envpool.registration import registry
+    except ImportError:
+        return False
+    entry = registry.specs.get(task)
+    return bool(entry) and entry[0] == "envpool.atari"

@@ -16,9 +16,10 @@ settings are applied under the user's own overrides, which always win. "none" ap
   γ 0.99, λ 0.95, clip 0.2, no entropy bonus, observation and reward normalisation, 64-64 tanh,
   separate torsos (Schulman et al. 2017, arXiv 1707.06347, §6.1; CleanRL
   ppo_continuous_action.py).
-- atari (ALE/…-v5, …NoFrameskip-v4): PPO with 8 envs × 128 steps, 4 epochs × 4 minibatches,
-  Adam 2.5e-4 annealed, clip 0.1, entropy 0.01, one Nature CNN torso under both heads
-  (Schulman et al. 2017, table 5; CleanRL ppo_atari.py).
+- atari (ALE/…-v5, …NoFrameskip-v4, envpool's Atari tasks such as envpool:Pong-v5): PPO
+  with 8 envs × 128 steps, 4 epochs × 4 minibatches, Adam 2.5e-4 annealed, clip 0.1, entropy
+  0.01, one Nature CNN torso under both heads (Schulman et al. 2017, table 5; CleanRL
+  ppo_atari.py).
 - minatar (…-MinAtar, gymnax): PPO with 64 envs × 128 steps, 4 epochs × 8 minibatches,
   Adam 5e-4, the MinAtar CNN (Young & Tian 2019; PureJaxRL's and rejax's MinAtar configs).
 
@@ -43,7 +44,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 
-from pgax.env_ids import parse
+from pgax.env_ids import is_envpool_atari, parse
 from pgax.errors import ConfigError
 
 FAMILIES = ("classic", "mujoco", "atari", "minatar", "none")
@@ -107,8 +108,11 @@ def family(env) -> str:
     for an id it does not recognise or an environment given as an object."""
     if not isinstance(env, str):
         return "none"
-    name = parse(env).name
+    parsed = parse(env)
+    name = parsed.name
     if name.startswith("ALE/") or name.endswith("NoFrameskip-v4"):
+        return "atari"
+    if parsed.source == "envpool" and is_envpool_atari(name):  # imports envpool, for its ids
         return "atari"
     if name.endswith("-MinAtar"):
         return "minatar"

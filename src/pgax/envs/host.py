@@ -265,9 +265,22 @@ class EnvpoolEnvs(HostVectorEnv):
             raise ConfigError(f"envpool has no task {task!r}; drop the 'envpool:' prefix to use "
                               "Gymnasium, or pick one of envpool.list_all_envs().")
         self.env = envpool.make(task, env_type="gymnasium", num_envs=num_envs, seed=seed)
-        self._describe(num_envs, f"envpool:{task}", self.env.observation_space,
-                       self.env.action_space)
+        space = self.env.observation_space
+        # envpool's Atari frames are stacked channels-first, [4, 84, 84]; the Nature CNN, as
+        # the atari family's Gymnasium frames, takes them channels-last.
+        self._channels_last = env_ids.is_envpool_atari(task) and len(space.shape) == 3
+        if self._channels_last:
+            import gymnasium
+
+            space = gymnasium.spaces.Box(np.moveaxis(space.low, 0, -1),
+                                         np.moveaxis(space.high, 0, -1), dtype=space.dtype)
+        self._describe(num_envs, f"envpool:{task}", space, self.env.action_space)
         self._resetting = np.zeros(num_envs, bool)
+
+    def _array(self, observations) -> np.ndarray:
+        if self._channels_last:
+            observations = np.moveaxis(np.asarray(observations), 1, -1)
+        return super()._array(observations)
 
     @property
     def max_episode_steps(self):
