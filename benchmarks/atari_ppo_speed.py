@@ -10,9 +10,10 @@ compiles and is not timed; steps/s is over the next `--iterations`. Then the who
 user makes it, twice, each in a fresh process (the second finds the compilation cache
 filled): `pgax train ppo --env ENV --steps N --seeds 1 --evals 1 --eval-episodes 1
 --no-progress` for the same N = 1024 × (iterations + 1) steps, which also plays one
-evaluation game at the end. With `--algo a2c` both sides run the atari preset's A2C (the
-zoo's: 16 envs × 5 steps, RMSprop 7e-4, entropy 0.01, value weight 0.25), 75 iterations timed
-by default (6,000 steps) instead of PPO's 6.
+evaluation game at the end. With `--env envpool:Pong-v5` pgax steps envpool's threaded
+Atari (its default preprocessing) and SB3 still ALE/Pong-v5. With `--algo a2c` both sides
+run the atari preset's A2C (the zoo's: 16 envs × 5 steps, RMSprop 7e-4, entropy 0.01, value
+weight 0.25), 75 iterations timed by default (6,000 steps) instead of PPO's 6.
 
 The anchor (benchmarks/anchors/sb3_atari_ppo.py, in the sb3 venv: `bash
 benchmarks/anchors/setup_venvs.sh sb3`) runs SB3's PPO with the RL Baselines3 Zoo's Atari
@@ -132,7 +133,12 @@ def main():
         if not SB3_PYTHON.exists():
             sys.exit(f"{SB3_PYTHON} is missing; run `bash benchmarks/anchors/setup_venvs.sh "
                      "sb3`, or pass --no-anchor.")
-        results["sb3"] = sb3(args.algo, args.env, args.iterations,
+        # SB3 steps ALE's own environments; envpool's Pong-v5 is ALE's Pong behind envpool's
+        # threads (its preprocessing: envpool's Atari defaults).
+        sb3_env = ("ALE/" + args.env.removeprefix("envpool:") if args.env.startswith("envpool:")
+                   else args.env)
+        results["sb3_env"] = sb3_env
+        results["sb3"] = sb3(args.algo, sb3_env, args.iterations,
                              len(os.sched_getaffinity(0)))
         ratio = results["pgax"]["train_steps_per_s"] / results["sb3"]["train_steps_per_s"]
         results["ratio_train_steps_per_s"] = ratio
