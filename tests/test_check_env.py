@@ -71,9 +71,14 @@ def test_a_broken_environment_fails_the_checks_it_breaks(tmp_path):
 
 
 def test_what_check_env_cannot_check_is_one_sentence(tmp_path):
-    for target, message in [("CartPole-v1", "JAX environment"),
-                            ("no_such_module:make", "not an importable factory"),
-                            ("NoSuchEnv-v0", "NoSuchEnv-v0")]:
+    import importlib.util
+
+    cases = [("CartPole-v1", "JAX environment"),
+             ("no_such_module:make", "not an importable factory"),
+             ("NoSuchEnv-v0", "NoSuchEnv-v0")]
+    if importlib.util.find_spec("envpool") is not None:
+        cases.append(("envpool:Pong-v5", "check ALE/Pong-v5"))
+    for target, message in cases:
         done = _pgax("check-env", target, cwd=tmp_path)
         assert done.returncode == 2 and message in done.stderr, (target, done.stderr)
         assert "Traceback" not in done.stderr

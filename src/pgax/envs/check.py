@@ -44,6 +44,12 @@ def environment_factory(target: str):
         raise ConfigError(f"{target!r} is a JAX environment pgax steps compiled; check-env "
                           f"checks Gymnasium environments (use 'gymnasium:{parsed.name}' for "
                           "Gymnasium's version of it).")
+    if parsed.source == "envpool" and env_ids.is_envpool_atari(parsed.name):
+        # envpool steps a batch in C++ and has no single gymnasium.Env to check; its Atari
+        # games are ALE's, which Gymnasium names ALE/...
+        raise ConfigError(f"check-env checks Gymnasium environments, and envpool's "
+                          f"{parsed.name} is not one; check ALE/{parsed.name} (Gymnasium's "
+                          "version of the game) instead.")
     return parsed.name, gymnasium_factory(parsed.name, atari_preprocessing=False)
 
 
