@@ -108,7 +108,7 @@ def sb3(algo: str, env_id: str, iterations: int, threads: int) -> dict:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--algo", choices=("ppo", "a2c"), default="ppo")
     parser.add_argument("--env", default="ALE/Pong-v5")
     parser.add_argument("--iterations", type=int,
