@@ -459,6 +459,30 @@ def test_an_unrolled_update_has_no_loop_around_its_gradient_steps(epochs, miniba
         assert (loops_with_dots(jaxpr) == 0) == (expected == 0), unroll
 
 
+def test_unrolled_steps_do_not_prepare_every_minibatch_before_the_first_step(monkeypatch):
+    # Eight steps, each starting with a transform of its own input alone (as the Nature CNN
+    # lays out its frames). Untied from the carry, XLA's CPU scheduler did all eight first:
+    # 268 MB of scratch memory for TRPO-on-Atari's pattern, against 34 MB tied.
+    from pgax.agents import sgd
+
+    def step(w, frames):
+        f = jnp.transpose(frames.astype(jnp.float32) / 255.0, (0, 2, 1)).reshape(
+            frames.shape[0], -1)
+        return w + 1e-3 * jnp.tanh(f @ w[:, None])[:, 0].mean(), jnp.sum(f)
+
+    frames = jax.ShapeDtypeStruct((8, 1024, 64, 64), jnp.uint8)
+    weights = jax.ShapeDtypeStruct((64 * 64,), jnp.float32)
+    one_transform = 1024 * 64 * 64 * 4
+
+    def scratch():
+        program = jax.jit(lambda w, xs: sgd.loop(step, w, xs, unroll=True))
+        return program.lower(weights, frames).compile().memory_analysis().temp_size_in_bytes
+
+    assert scratch() <= 3 * one_transform
+    monkeypatch.setattr(sgd, "tied_to", lambda xs, carry: xs)
+    assert scratch() >= 8 * one_transform  # the test sees the difference
+
+
 def test_iqm_is_the_mean_of_the_middle_half():
     from pgax.api import Run
 

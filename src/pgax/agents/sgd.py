@@ -134,6 +134,34 @@ def epoch_orders(key, epochs: int, size: int):
     return permutation[positions]
 
 
+def tied_to(xs, carry):
+    """`xs` with their values unchanged but, as far as XLA can tell, computed from `carry`:
+    x + 0·c, with c the first element of the carry's first array (made finite, so that 0·c
+    is 0; for an AgentState a parameter, which every gradient step writes).
+
+    In straight-line code this keeps XLA's CPU scheduler from preparing every step's inputs
+    before the steps that come first. `jax.lax.optimization_barrier` did not: in TRPO's Atari
+    update it was gone from the optimised program, and the scratch memory stayed 5.8 GB.
+    (A sum over every array of the carry tied as well, but doubled PPO's Atari compile.)"""
+    leaves = [leaf for leaf in jax.tree.leaves(carry)
+              if leaf.size and jnp.issubdtype(leaf.dtype, jnp.number)]
+    if not leaves:
+        return xs
+    scalar = leaves[0].ravel()[0].astype(jnp.float32)
+    zero = 0.0 * jnp.where(jnp.isfinite(scalar), scalar, 0.0)
+
+    def tie(x):
+        if not hasattr(x, "dtype"):
+            return x
+        if x.dtype == jnp.bool_:
+            return x | zero.astype(bool)
+        if jnp.issubdtype(x.dtype, jnp.number):
+            return x + zero.astype(x.dtype)
+        return x  # PRNG keys
+
+    return jax.tree.map(tie, xs)
+
+
 def loop(step, carry, xs, unroll: bool = False):
     """`jax.lax.scan(step, carry, xs)`, or with `unroll` a Python loop over xs' leading axis,
     whose outputs are stacked as scan's are: straight-line code with no while loop at all.
@@ -145,7 +173,12 @@ def loop(step, carry, xs, unroll: bool = False):
         return jax.lax.scan(step, carry, xs)
     outputs = []
     for index in range(jax.tree.leaves(xs)[0].shape[0]):
-        carry, out = step(carry, jax.tree.map(lambda x, i=index: x[i], xs))
+        x = jax.tree.map(lambda x, i=index: x[i], xs)
+        # Tied to the carry, a step's inputs cannot be worked on before the step before it
+        # has finished. Untied, XLA prepared every minibatch's frames for the Nature CNN at
+        # once: TRPO's Atari update held 24 of them, 5.5 of its 5.8 GB of scratch memory.
+        x = tied_to(x, carry)
+        carry, out = step(carry, x)
         outputs.append(out)
     return carry, jax.tree.map(lambda *each: jnp.stack(each), *outputs)
 

@@ -192,7 +192,7 @@ class HostRunner:
 
     def _observe(self, agent_state: AgentState, raw):
         if not self.config.normalize_observations:
-            return jnp.asarray(raw, jnp.float32)
+            return jnp.asarray(raw)
         return normalize(agent_state.observation_stats, raw)
 
     def _act_step(self, agent_state, carry, raw, starts, noise):
