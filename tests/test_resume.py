@@ -93,8 +93,16 @@ def test_a_run_that_reached_its_target_stays_stopped_and_an_unfinished_one_is_no
         train("ppo", "CartPole-v1", 4096, checkpoint=tmp_path / "cut", **COMPILED)
 
 
-def test_a_checkpoint_of_another_run_is_refused_by_name(tmp_path):
+def test_a_checkpoint_of_another_run_is_refused_by_name(tmp_path, monkeypatch):
+    import pgax.api
+
     train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, **dict(COMPILED, evals=1))
+
+    def no_runner(*args, **kwargs):
+        raise AssertionError("a runner was built (and compiled) for a refused checkpoint")
+
+    # Each refusal comes from the checkpoint's description alone, before anything compiles.
+    monkeypatch.setattr(pgax.api, "training_runner", no_runner)
     differs = r"its learning_rate is 0\.002, this run's is 0\.0005"  # CartPole's preset: 2e-3
     with pytest.raises(CheckpointError, match=differs):
         train("ppo", "CartPole-v1", 1024, checkpoint=tmp_path, resume=True,

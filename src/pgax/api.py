@@ -33,7 +33,7 @@ from pgax.training.results import Run
 from pgax.training.schedule import Schedule
 from pgax.training.schedule import schedule as make_schedule
 from pgax.training.setup import check_counts, check_sweep, host_env_name, training_runner
-from pgax.training.trainer import CHECKPOINT_NAME, Trainer, refuse_to_overwrite
+from pgax.training.trainer import CHECKPOINT_NAME, Trainer, refuse_to_overwrite, resume_ignores
 
 __all__ = ["CHECKPOINT_NAME", "MAX_STEPS", "Run", "load_agent", "make_runner", "train"]
 
@@ -111,16 +111,23 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     if extended_from is not None:  # the finished run's chunks, and more of the same length
         plan = Schedule(extended_from.chunk, math.ceil(plan.iterations / extended_from.chunk),
                         plan.steps_per_iteration)
+    # What the run is, apart from its runner's kind and environment name: a checkpoint of
+    # another run is refused by it before anything is built or compiled.
+    identity = dict(actors=actors, algo=algo, steps=steps, evals=evals, seeds=seeds,
+                    seed=seed, sweep=sweep, eval_episodes=eval_episodes,
+                    greedy_eval=greedy_eval, iterations=plan.iterations, chunk=plan.chunk,
+                    config=dataclasses.asdict(config))
+    if resume:
+        from pgax.io.checkpoint import check_training_checkpoint
+
+        check_training_checkpoint(checkpoint_path, identity, resume_ignores(extended_from))
     runner = training_runner(env, config, plan, seeds=seeds, seed=seed, sweep=sweep,
                              eval_episodes=eval_episodes, greedy_eval=greedy_eval,
                              initial_params=initial_params, reference_params=reference_params,
                              vectorization=vectorization, actors=actors, address=address)
-    identity = dict(runner=runner.kind, actors=actors, algo=algo,
+    identity = dict(runner=runner.kind,
                     env=host_env_name(env) if env_ids.parse(env).on_host else runner.env_name,
-                    steps=steps, evals=evals, seeds=seeds, seed=seed, sweep=sweep,
-                    eval_episodes=eval_episodes, greedy_eval=greedy_eval,
-                    iterations=plan.iterations, chunk=plan.chunk,
-                    config=dataclasses.asdict(config))
+                    **identity)
     chosen = [cb.StopAtReturn(stop_at_return)] if stop_at_return is not None else []
     chosen += [cb.OnEval(on_eval)] if on_eval is not None else []
     chosen += [cb.ProgressBar(f"{algo} {runner.env_name}")] if progress else []

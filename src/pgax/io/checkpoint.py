@@ -107,19 +107,9 @@ def _jsonable(value):
     return json.loads(json.dumps(value, default=str))
 
 
-def load_training_state(path, templates: dict, identity: dict, ignored=()):
-    """(states shaped like `templates`, history, description) of a `save_training_state`
-    checkpoint; CheckpointError unless it was written by a run with this `identity` (apart
-    from the keys in `ignored`). `templates` may be a function of the description (what the
-    run had got to)."""
-    tensors, metadata = _open(path, TRAINING_FORMAT)
-    try:
-        description = json.loads(metadata.get("config", "{}"))
-        if "progress" not in description:
-            raise KeyError("progress")
-    except (ValueError, KeyError, TypeError) as error:
-        raise CheckpointError(f"checkpoint {path} has no readable description of its run "
-                              f"({error}); nothing was loaded.") from error
+def check_identity(path, description: dict, identity: dict, ignored=()) -> None:
+    """CheckpointError unless the training checkpoint at `path`, described by `description`,
+    was written by a run with this `identity` (apart from the keys in `ignored`)."""
     saved, wanted = description.get("identity", {}), _jsonable(identity)
     for key, value in wanted.items():
         if key in ignored:
@@ -135,6 +125,37 @@ def load_training_state(path, templates: dict, identity: dict, ignored=()):
                 f"checkpoint {path} was written by a different run: its {key} is {theirs!r}, "
                 f"this run's is {value!r}; resume with the same arguments, or train into "
                 "another directory.")
+
+
+def _run_description(path, metadata: dict) -> dict:
+    try:
+        description = json.loads(metadata.get("config", "{}"))
+        if "progress" not in description:
+            raise KeyError("progress")
+    except (ValueError, KeyError, TypeError) as error:
+        raise CheckpointError(f"checkpoint {path} has no readable description of its run "
+                              f"({error}); nothing was loaded.") from error
+    return description
+
+
+def check_training_checkpoint(path, identity: dict, ignored=()) -> dict:
+    """The description of the training checkpoint at `path`, refused (CheckpointError) as
+    `load_training_state` refuses it for a run with `identity`: a run checks this before it
+    builds and compiles anything, so that a wrong checkpoint is refused at once."""
+    _, metadata = _open(path, TRAINING_FORMAT)
+    description = _run_description(path, metadata)
+    check_identity(path, description, identity, ignored)
+    return description
+
+
+def load_training_state(path, templates: dict, identity: dict, ignored=()):
+    """(states shaped like `templates`, history, description) of a `save_training_state`
+    checkpoint; CheckpointError unless it was written by a run with this `identity` (apart
+    from the keys in `ignored`). `templates` may be a function of the description (what the
+    run had got to)."""
+    tensors, metadata = _open(path, TRAINING_FORMAT)
+    description = _run_description(path, metadata)
+    check_identity(path, description, identity, ignored)
     if callable(templates):
         templates = templates(description)
     states = {}

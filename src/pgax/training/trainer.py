@@ -119,7 +119,7 @@ class Trainer:
         annealing is stretched to the new number of iterations."""
         from pgax.io.checkpoint import load_training_state
 
-        ignored = ("steps", "iterations") if extended_from is not None else ()
+        ignored = resume_ignores(extended_from)
         loaded, arrays, description = load_training_state(path, self.runner.state_arrays(),
                                                           self.identity, ignored)
         saved = description["progress"]
@@ -184,6 +184,12 @@ class Trainer:
         for callback in self.callbacks:
             callback.on_iterations(self, steps)
         self._callback_seconds += time.perf_counter() - began
+
+
+def resume_ignores(extended_from: Schedule | None) -> tuple[str, ...]:
+    """What of a run's identity may differ from its checkpoint's: when a finished run is
+    extended, its steps and iterations."""
+    return ("steps", "iterations") if extended_from is not None else ()
 
 
 def check_progress(path, progress, arrays: dict) -> None:
