@@ -154,42 +154,51 @@ def test_impala_with_gymnasium_actors_learns_cartpole():
     assert found["returns"][0] > 150  # a random policy: about 22
 
 
-@pytest.mark.parametrize("algo, per_update", [("impala", 8 * 64), ("a3c", 16 * 8)])
-def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path, algo, per_update):
+def test_a_learner_stopped_mid_run_resumes_from_its_checkpoint(tmp_path):
+    # IMPALA and A3C in one process and one Ray (started here, so that the runs share it):
+    # what is tested is the learners' checkpoints, not Ray's start.
     found = _loopback_only(f"""
         import json
         import pgax
+        import ray
+        from pgax.io.checkpoint import load_training_state
         from pgax.training import Callback
         pgax.configure_process(compilation_cache=CACHE)
+        ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False,
+                 num_cpus=2)
 
         class Crash(Callback):  # the learner dies after its first checkpoint
             def on_evaluation(self, event):
                 raise SystemExit("killed")
 
-        steps = 4 * {per_update}
-        try:
-            pgax.train({algo!r}, "CartPole-v1", steps, actors=2, evals=4, progress=False,
-                       checkpoint={str(tmp_path)!r}, callbacks=[Crash()])
-        except SystemExit:
-            pass
-        from pgax.io.checkpoint import load_training_state
-        _, history, saved = load_training_state({str(tmp_path)!r} + "/checkpoint.safetensors",
-                                                {{}}, {{}})
-        run = pgax.train({algo!r}, "CartPole-v1", steps, actors=2, evals=4, progress=False,
-                         checkpoint={str(tmp_path)!r}, resume=True)
-        print(json.dumps({{"saved_chunks": saved["progress"]["chunks"],
+        found = {{}}
+        for algo, per_update in (("impala", 8 * 64), ("a3c", 16 * 8)):
+            steps, out = 4 * per_update, {str(tmp_path)!r} + "/" + algo
+            try:
+                pgax.train(algo, "CartPole-v1", steps, actors=2, evals=4, progress=False,
+                           checkpoint=out, callbacks=[Crash()])
+            except SystemExit:
+                pass
+            _, history, saved = load_training_state(out + "/checkpoint.safetensors", {{}}, {{}})
+            run = pgax.train(algo, "CartPole-v1", steps, actors=2, evals=4, progress=False,
+                             checkpoint=out, resume=True)
+            found[algo] = {{"per_update": per_update,
+                           "saved_chunks": saved["progress"]["chunks"],
                            "version": saved["progress"]["runner"]["version"],
                            "eval_steps": [int(s) for s in run.eval_steps],
                            "updates": int(run.final_state.agent.updates[0]),
                            "first_eval_saved": history["eval_returns"][0].tolist(),
-                           "first_eval_run": run.eval_returns[0].tolist()}}))
+                           "first_eval_run": run.eval_returns[0].tolist()}}
+        print(json.dumps(found))
     """)
-    # One chunk of one update was checkpointed before the learner died; the resumed learner
-    # kept that history and its update count, and trained the three chunks left.
-    assert found["saved_chunks"] == 1 and found["version"] == 1
-    assert found["eval_steps"] == [per_update * (i + 1) for i in range(4)]
-    assert found["first_eval_run"] == found["first_eval_saved"]
-    assert found["updates"] == 4
+    assert sorted(found) == ["a3c", "impala"]
+    for algo, each in found.items():
+        # One chunk of one update was checkpointed before the learner died; the resumed
+        # learner kept that history and its update count, and trained the three chunks left.
+        assert each["saved_chunks"] == 1 and each["version"] == 1, algo
+        assert each["eval_steps"] == [each["per_update"] * (i + 1) for i in range(4)], algo
+        assert each["first_eval_run"] == each["first_eval_saved"], algo
+        assert each["updates"] == 4, algo
 
 
 def test_a_learner_killed_by_sigkill_resumes_from_its_last_checkpoint(tmp_path):
