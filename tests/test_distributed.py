@@ -18,10 +18,6 @@ from pathlib import Path
 import pytest
 
 pytest.importorskip("ray")
-# One Ray test at a time (pyproject's `--dist loadgroup`): each starts a learner, actors and
-# Ray's own daemons, and in a suite where two could run at once on two cores they took 2-2.6×
-# their time alone (the A3C test: 192 s against 73 s).
-pytestmark = pytest.mark.xdist_group("ray")
 
 
 # One compilation cache for every run here, learners and actors alike: each starts new
