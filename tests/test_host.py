@@ -13,9 +13,11 @@ import pytest
 from pgax import train
 from pgax.agents import make_agent, make_config
 from pgax.api import make_runner
+from pgax.core.normalization import update_running_mean_std
 from pgax.envs.host import ActionMap, action_spec_of, make_host
 from pgax.errors import ConfigError
 from pgax.nets.networks import ActionSpec, entropy, kl_divergence, log_prob
+from pgax.runners.build import make_host_runner
 from pgax.runners.host import HostRunner, NumpyPolicy, RolloutData
 
 
@@ -412,6 +414,34 @@ def test_atari_host_run_with_the_nature_cnn():
     score = float(run.eval_returns[-1, 0, 0])
     assert score.is_integer() and -21 <= score <= -15, score
     assert np.isfinite(run.metrics["value_loss"]).all()
+
+
+@pytest.mark.parametrize(("env", "length", "rollouts"), [
+    ("gymnasium:CartPole-v1", 48, 3),  # episodes end by termination inside the rollout
+    ("gymnasium:Pendulum-v1", 50, 4),  # the 200-step limit cuts the last step only
+    ("gymnasium:Pendulum-v1", 60, 4),  # it cuts mid-rollout: every next state is valued
+])
+def test_a_host_rollouts_next_values_are_the_critics_on_every_next_observation(env, length,
+                                                                               rollouts):
+    # v(S_{t+1}) from the rollout's own values (Stable-Baselines3's bootstrap) against the
+    # critic on every true next observation: the same wherever γ·v(S_{t+1}) enters a return.
+    host = make_host_runner(env, make_config("a2c", num_envs=4, rollout_length=length,
+                                             normalize_observations=True))
+    state = host.init(jax.random.PRNGKey(0), 10)
+    for _ in range(rollouts):  # later rollouts start mid-episode, with moved statistics
+        data, _ = host.rollout(state)
+        state.agent = state.agent._replace(observation_stats=update_running_mean_std(
+            state.agent.observation_stats, data.observations))
+    agent_state, batch = jax.jit(host.batch)(state.agent, data)
+    shortcut = np.asarray(batch.next_values)
+    full = np.asarray(host.agent.model.next_values(agent_state.params, batch))
+    needed = ~np.asarray(batch.terminated)
+    cuts = np.flatnonzero(np.asarray(batch.truncated).any(axis=1)).tolist()
+    assert cuts == {48: [], 50: [length - 1], 60: [19]}[length]
+    assert (~needed).any() == (length == 48)
+    assert np.ptp(full[needed]) > 1e-3  # the critic is not constant over these states
+    np.testing.assert_allclose(shortcut[needed], full[needed], rtol=1e-5, atol=1e-6)
+    assert np.isfinite(shortcut).all()
 
 
 def test_unrolled_update_equals_the_looped_one():

@@ -259,6 +259,9 @@ class Batch(NamedTuple):
     # episode ends (envpool) spends that step returning its first observation. The runner
     # marks such a step terminated, so no return crosses it, and it gets weight 0.
     valid: jax.Array | None = None
+    # v(S_{t+1}) [T, B] under the parameters that acted, where the runner already has it
+    # (`ActorCriticModel.rollout_next_values`); None: the update computes it.
+    next_values: jax.Array | None = None
 
 
 def explained_variance(values, targets):
@@ -359,6 +362,9 @@ class ActorCriticAgent(abc.ABC):
     # ---- the update ---------------------------------------------------------------------------
 
     def next_values(self, state: AgentState, batch: Batch):
+        """v(S_{t+1}) [T, B], held constant: the batch's own where the runner gave them."""
+        if batch.next_values is not None:
+            return jax.lax.stop_gradient(batch.next_values)
         return self.model.next_values(state.params, batch)
 
     def advantages(self, state: AgentState, batch: Batch):

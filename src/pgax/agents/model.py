@@ -127,6 +127,28 @@ class ActorCriticModel:
         next_values = network.apply(params, flat_next, method=network.value)
         return jax.lax.stop_gradient(next_values.reshape(batch.rewards.shape))
 
+    def rollout_next_values(self, params, batch):
+        """v(S_{t+1}) [T, B] of a rollout whose `values` are v(S_t) under `params` (the
+        parameters that acted, before any update), mostly without evaluating the critic again.
+
+        Where step t did not end an episode, S_{t+1} is the next step's S_t, so v(S_{t+1}) =
+        values[t+1]; only the last step's S_T is new (B observations). Where step t ended by
+        termination the value is multiplied by γ·0, so values[t+1] (the reset observation's)
+        serves. A time-limit cut before the last step needs v of its true final observation,
+        which the rollout never valued: then every next observation is valued, as
+        `next_values` does. This is how Stable-Baselines3 bootstraps its rollouts (one value
+        call on the last observation, plus one per time-limit cut), and it saves the update a
+        forward pass over the whole batch. Feed-forward only; a recurrent agent's S_{t+1}
+        depends on its carry, so it takes `next_values`."""
+        if self.recurrent:
+            return self.next_values(params, batch)
+        network = self.network
+        last = network.apply(params, batch.next_observations[-1], method=network.value)
+        shifted = jnp.concatenate([batch.values[1:], last.reshape((1, -1))])
+        cut = jnp.any(batch.truncated[:-1] & ~batch.terminated[:-1])
+        return jax.lax.stop_gradient(jax.lax.cond(
+            cut, lambda: self.next_values(params, batch), lambda: shifted))
+
     def sample_actions(self, outputs, values, noise):
         """(A, ln π(A|S), v, head output) with A drawn from the head output by `noise`."""
         dist = self.distribution

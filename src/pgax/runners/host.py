@@ -300,6 +300,10 @@ class HostRunner:
                       jnp.asarray(data.terminated), jnp.asarray(data.truncated),
                       next_observations, outputs, starts=data.starts, carries=data.carries,
                       initial_carry=data.initial_carry, valid=data.valid)
+        # The rollout acted with these parameters and these observation statistics, so its
+        # values are the critic's, and most of v(S_{t+1}) is already in them.
+        batch = batch._replace(next_values=agent.model.rollout_next_values(agent_state.params,
+                                                                           batch))
         return agent_state, batch
 
     def _update_step(self, agent_state: AgentState, data: RolloutData, key):
