@@ -352,6 +352,24 @@ def test_run_save_writes_results_metrics_and_the_learning_curve(tmp_path):
     assert pgax.__version__ == version("pgax") != "0.0.0+unknown"
 
 
+@pytest.mark.parametrize(("name", "start"), [("rmsprop", 0.0), ("rmsprop_tf", 1.0)])
+def test_rmsprop_steps_by_the_root_of_its_mean_square_from_its_start(name, start):
+    # ν_n = 0.99 ν_{n−1} + 0.01 g_n² from ν_0 = start; the direction is g_n / sqrt(ν_n + ε).
+    from pgax.agents.sgd import optimizer
+
+    transform = optimizer(name)
+    grads = [jnp.array([1e-3, -0.2, 3.0]), jnp.array([2e-3, 0.1, -1.0]),
+             jnp.array([0.0, 0.5, 0.5])]
+    state, nu = transform.init(jnp.zeros(3)), np.full(3, start)
+    for g in grads:
+        direction, state = transform.update(g, state)
+        nu = 0.99 * nu + 0.01 * np.asarray(g, np.float64) ** 2
+        np.testing.assert_allclose(direction, np.asarray(g) / np.sqrt(nu + 1e-5), rtol=1e-5)
+    if name == "rmsprop_tf":  # a small gradient's first step is about the gradient itself
+        first, _ = transform.update(jnp.array([1e-3]), transform.init(jnp.zeros(1)))
+        assert float(first[0]) == pytest.approx(1e-3 / np.sqrt(0.99 + 1e-8 + 1e-5), rel=1e-5)
+
+
 def test_epoch_orders_are_permutations_with_fresh_minibatches_each_epoch():
     from pgax.agents.sgd import epoch_orders
 

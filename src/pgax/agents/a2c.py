@@ -37,7 +37,7 @@ class A2CConfig(RecurrentAgentConfig):
     minibatches: int = 1
     learning_rate: float = 7e-4
     anneal_lr: bool = False
-    optimizer: Literal["adam", "rmsprop", "sgd"] = "rmsprop"
+    optimizer: Literal["adam", "rmsprop", "rmsprop_tf", "sgd"] = "rmsprop"
     gae_lambda: float = 1.0
     """λ of the advantages: 1 is the n-step return to the rollout's end, < 1 is GAE(λ)"""
     normalize_advantages: bool = False

@@ -54,7 +54,7 @@ class A3CConfig(AgentConfig):
     minibatches: int = 1
     learning_rate: float = 1e-3
     anneal_lr: bool = True
-    optimizer: Literal["adam", "rmsprop", "sgd"] = "rmsprop"
+    optimizer: Literal["adam", "rmsprop", "rmsprop_tf", "sgd"] = "rmsprop"
     gae_lambda: float = 1.0
     """λ of the advantages: 1 is the n-step return to the rollout's end, < 1 is GAE(λ)"""
     entropy_coef: float = 0.01

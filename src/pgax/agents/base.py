@@ -72,8 +72,9 @@ class AgentConfig:
     """optimiser step size"""
     anneal_lr: bool = True
     """decay the step size linearly to 0 over the run"""
-    optimizer: Literal["adam", "rmsprop", "sgd"] = "adam"
-    """the optimiser (Adam and RMSProp with ε = 1e-5; sgd is plain θ ← θ − α∇L)"""
+    optimizer: Literal["adam", "rmsprop", "rmsprop_tf", "sgd"] = "adam"
+    """the optimiser (Adam and RMSProp with ε = 1e-5; rmsprop_tf starts RMSProp's mean
+    square at 1, as TensorFlow did; sgd is plain θ ← θ − α∇L)"""
     gamma: float = 0.99
     """discount factor γ"""
     value_coef: float = 0.5
@@ -121,7 +122,7 @@ class AgentConfig:
             check_count(name, getattr(self, name))
         check_step_size("learning_rate", self.learning_rate)
         check_discount("gamma", self.gamma)
-        check_choice("optimizer", self.optimizer, ("adam", "rmsprop", "sgd"))
+        check_choice("optimizer", self.optimizer, sgd.OPTIMIZERS)
         check_step_size("max_grad_norm", self.max_grad_norm, allow_none=True)
         check_non_negative("value_coef", self.value_coef)
         check_non_negative("auxiliary_coef", self.auxiliary_coef)

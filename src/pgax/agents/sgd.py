@@ -21,17 +21,26 @@ from jax.flatten_util import ravel_pytree
 
 from pgax.core import data_parallel
 
+OPTIMIZERS = ("adam", "rmsprop", "rmsprop_tf", "sgd")
+
 
 def optimizer(name: str) -> optax.GradientTransformation:
     """The direction of the step, before the step size: Adam, RMSProp or plain SGD.
 
     eps = 1e-5 as in the PPO and A2C reference implementations (Huang et al. 2022, detail 3).
+    RMSProp divides by sqrt(ν + ε), ν ← 0.99 ν + 0.01 g². "rmsprop" starts ν at 0, as
+    PyTorch does, so its first steps are about g/sqrt(0.01 g² + ε): up to 10 α per parameter
+    whatever the gradient's size. "rmsprop_tf" starts ν at 1, as TensorFlow 1's RMSProp did
+    in OpenAI Baselines' A2C, and as Stable-Baselines3's RMSpropTFLike does for the RL
+    Baselines3 Zoo's Atari A2C: its first steps are about α·g, growing to the same steps as
+    "rmsprop" as ν forgets its start (0.99ⁿ: 1 % left after 460 updates).
     """
     if name == "adam":
         return optax.scale_by_adam(eps=1e-5)
     if name == "sgd":
         return optax.identity()  # θ ← θ − α ∇L: the plain steps of the original CACLA
-    return optax.scale_by_rms(decay=0.99, eps=1e-5)
+    return optax.scale_by_rms(decay=0.99, eps=1e-5,
+                              initial_scale=1.0 if name == "rmsprop_tf" else 0.0)
 
 
 def learning_rate(state, anneal: bool):
