@@ -151,3 +151,41 @@ def test_pgax_compare_prints_the_across_task_table_and_refuses_a_bad_reference(t
     nothing = _pgax("compare", "--out", "c3", cwd=tmp_path)  # it once wrote an empty table
     assert nothing.returncode == 2 and "no run directories were given" in nothing.stderr
     assert not (tmp_path / "c3").exists()
+
+
+def test_a_run_that_has_not_finished_is_compared_from_its_checkpoint(tmp_path):
+    class Killed(pgax.training.Callback):  # the run dies after its second evaluation
+        def on_evaluation(self, event):
+            if event.index == 1:
+                raise SystemExit("killed")
+
+    out = tmp_path / "a2c"
+    settings = dict(seeds=2, evals=4, progress=False, checkpoint=str(out),
+                    sweep={"learning_rate": [1e-3, 3e-3]})
+    with pytest.raises(SystemExit):
+        pgax.train("a2c", "CartPole-v1", 4 * 2048, callbacks=[Killed()], **settings)
+    assert not (out / "results.json").exists()
+    groups = load_groups([out])
+    labels = {f"a2c CartPole-v1 learning_rate={lr} (2 of 4 evaluations)": lr
+              for lr in ("0.001", "0.003")}
+    assert set(groups) == set(labels)
+    for label in labels:
+        assert len(groups[label]["steps"]) == 2 and len(groups[label]["curves"]) == 2
+    # Run on to the end: the finished run's own results are compared, at all four.
+    run = pgax.train("a2c", "CartPole-v1", 4 * 2048, resume=True, **settings)
+    run.save(out)
+    finished = load_groups([out])
+    first = finished["a2c CartPole-v1 learning_rate=0.001"]
+    assert first["steps"] == [int(x) for x in run.eval_steps] and len(first["steps"]) == 4
+    # The first two evaluations are the killed run's, carried into the resumed one; runs are
+    # sweep point-major, seeds within a point.
+    half = groups["a2c CartPole-v1 learning_rate=0.001 (2 of 4 evaluations)"]
+    assert [c[:2] for c in first["curves"]] == half["curves"]
+    assert first["steps"][:2] == half["steps"]
+    assert first["final"] == run.eval_returns[-1].mean(axis=-1)[:2].tolist()
+    # A checkpoint that is not one, and no results: one sentence, exit 2.
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "checkpoint.safetensors").write_bytes(b"not a checkpoint")
+    done = _pgax("compare", "broken", cwd=tmp_path)
+    assert done.returncode == 2 and "corrupt" in done.stderr and "Traceback" not in done.stderr

@@ -490,7 +490,8 @@ class Compare:
     compare.png to --out and prints the tables."""
 
     runs: tyro.conf.Positional[tuple[Path, ...]]
-    """run directories (pgax train's --out)"""
+    """run directories (pgax train's --out); a run still training, or stopped before its end, is
+    compared at its checkpoint's last evaluation"""
     out: Path = Path("runs/compare")
     """where to write compare.json and compare.png"""
     samples: int = 2_000

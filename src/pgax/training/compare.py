@@ -3,7 +3,8 @@
     pgax compare runs/ppo-CartPole-v1 runs/a2c-CartPole-v1 [--out DIR]
 
 Each run directory's results.json gives, per run (seed × sweep point), its evaluation curve
-and final return; runs are grouped by label (algorithm, environment, and the sweep values
+and final return (for a run that has not finished, its training checkpoint gives its
+evaluations so far); runs are grouped by label (algorithm, environment, and the sweep values
 where there are any). For each group: the interquartile mean, median and mean of the final
 returns over runs, each with a 95 % percentile-bootstrap interval over runs, and the IQM's
 curve over evaluations with its band; and between every two groups of one environment the
@@ -87,28 +88,69 @@ def improvement_interval(x, y, samples: int = 2_000, seed: int = 0,
     return float(probability_of_improvement(x, y)), float(low), float(high)
 
 
+def results_in_progress(checkpoint) -> dict:
+    """The parts of results.json that `load_groups` reads, from the training checkpoint of a
+    run that has not finished (still training, stopped or killed): its evaluations so far,
+    with `in_progress` (evaluations done, evaluations planned)."""
+    from pgax.io.checkpoint import load_training_state
+
+    _, history, description = load_training_state(checkpoint, {}, {})
+    identity = description["identity"]
+    if "eval_returns" not in history:
+        raise ConfigError(f"{checkpoint} holds no evaluation yet; compare the run after its "
+                          "first evaluation.")
+    per_run = np.asarray(history["eval_returns"], np.float64).mean(axis=-1)  # [evals, runs]
+    seeds, sweep = int(identity["seeds"]), identity.get("sweep") or {}
+    return {"algo": identity["algo"], "env": identity["env"],
+            "eval_curve": {"steps": [int(x) for x in history["eval_steps"]],
+                           "return_per_run": per_run.tolist()},
+            "run_settings": [{"run": r, "seed_index": r % seeds,
+                              "sweep": {k: v[r // seeds] for k, v in sweep.items()}}
+                             for r in range(per_run.shape[1])],
+            "in_progress": None if description["progress"].get("finished") else
+            (per_run.shape[0], int(identity["evals"]))}
+
+
+def load_results(directory) -> dict:
+    """results.json of a run directory, or for a run that has not finished, what its training
+    checkpoint holds (`results_in_progress`)."""
+    path = Path(directory) / "results.json"
+    checkpoint = Path(directory) / "checkpoint.safetensors"
+    # A checkpoint newer than results.json is a run training on (or extended by --resume
+    # with a larger --steps) since its results were written.
+    if checkpoint.is_file() and (not path.is_file()
+                                 or checkpoint.stat().st_mtime > path.stat().st_mtime):
+        return results_in_progress(checkpoint)
+    if not path.is_file():
+        raise ConfigError(f"{directory} has no results.json and no checkpoint.safetensors; "
+                          "give directories that pgax train (or Run.save) wrote.")
+    try:
+        results = json.loads(path.read_text())
+        results["eval_curve"], results["run_settings"]
+    except (ValueError, KeyError) as error:
+        raise ConfigError(f"{path} has no evaluation curve ({error}); it was written by "
+                          "an older pgax; train it again to compare it.") from error
+    return results
+
+
 def load_groups(directories) -> dict[str, dict]:
-    """{label: {"steps": [...], "curves": [runs][evals], "final": [runs]}} from run dirs."""
+    """{label: {"steps": [...], "curves": [runs][evals], "final": [runs]}} from run dirs; a
+    run that has not finished is compared at its last evaluation so far, its label saying so
+    ("ppo CartPole-v1 (4 of 10 evaluations)")."""
     if not directories:
         raise ConfigError("no run directories were given; name one or more directories that "
                           "pgax train (or Run.save) wrote.")
     groups: dict[str, dict] = {}
     for directory in directories:
-        path = Path(directory) / "results.json"
-        if not path.is_file():
-            raise ConfigError(f"{directory} has no results.json; give directories that "
-                              "pgax train (or Run.save) wrote.")
-        try:
-            results = json.loads(path.read_text())
-            curve = results["eval_curve"]
-            settings = results["run_settings"]
-        except (ValueError, KeyError) as error:
-            raise ConfigError(f"{path} has no evaluation curve ({error}); it was written by "
-                              "an older pgax; train it again to compare it.") from error
+        results = load_results(directory)
+        curve, settings = results["eval_curve"], results["run_settings"]
+        done = results.get("in_progress")
         per_run = np.asarray(curve["return_per_run"], np.float64).T  # [runs, evals]
         for run, setting in enumerate(settings):
             label = f"{results['algo']} {results['env']}" + "".join(
                 f" {k}={v:g}" for k, v in setting["sweep"].items())
+            if done is not None:
+                label += f" ({done[0]} of {done[1]} evaluations)"
             group = groups.setdefault(label, {"steps": curve["steps"], "curves": [],
                                               "final": [], "env": results["env"]})
             if group["steps"] != curve["steps"]:
