@@ -153,7 +153,7 @@ def test_pgax_compare_prints_the_across_task_table_and_refuses_a_bad_reference(t
     assert not (tmp_path / "c3").exists()
 
 
-def test_a_run_that_has_not_finished_is_compared_from_its_checkpoint(tmp_path):
+def test_a_run_that_has_not_finished_is_compared_and_evaluated_where_it_got_to(tmp_path):
     class Killed(pgax.training.Callback):  # the run dies after its second evaluation
         def on_evaluation(self, event):
             if event.index == 1:
@@ -171,6 +171,12 @@ def test_a_run_that_has_not_finished_is_compared_from_its_checkpoint(tmp_path):
     assert set(groups) == set(labels)
     for label in labels:
         assert len(groups[label]["steps"]) == 2 and len(groups[label]["curves"]) == 2
+    # Its agents as they were at the second evaluation load and act: one update per 8 × 5
+    # steps of each of the four runs.
+    trained = pgax.load_agent(out)
+    reached = groups[next(iter(labels))]["steps"][-1]
+    assert np.asarray(trained.state.updates).tolist() == [reached // 40] * 4
+    assert len(pgax.evaluate(out, episodes=2)["returns"]) == 2
     # Run on to the end: the finished run's own results are compared, at all four.
     run = pgax.train("a2c", "CartPole-v1", 4 * 2048, resume=True, **settings)
     run.save(out)

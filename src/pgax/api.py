@@ -69,9 +69,10 @@ def train(algo: str, env, steps: int, seeds: int = 1, *, seed: int = 0, sweep=No
     "gymnasium:ID", a function returning a gymnasium.Env (stepped on the host, with
     `vectorization` "serial", "sync" or "async"), or an (env, params) pair of a JAX
     environment (pgax.env_ids.parse). `checkpoint` (a directory) gets checkpoint.safetensors
-    after every evaluation; `resume=True` carries on from it (a compiled run bit for bit; a
-    host run with fresh episodes), refusing a checkpoint of other arguments. `tensorboard` (a
-    directory) gets TensorBoard event files as training goes. `actors=N` runs an algorithm
+    and agent.safetensors (what `load_agent` reads) after every evaluation; `resume=True`
+    carries on from it (a compiled run bit for bit; a host run with fresh episodes),
+    refusing a checkpoint of other arguments. `tensorboard` (a directory) gets TensorBoard
+    event files as training goes. `actors=N` runs an algorithm
     with a distributed form (impala) as N Ray actors and one learner, on an embedded local
     Ray instance, or on the cluster at `address` ("auto", "HOST:PORT";
     pgax.runners.distributed). A loss that becomes NaN stops training with a TrainingError,

@@ -98,8 +98,9 @@ class TrainOptions:
     seed: int = 0
     """seed of the first run's key; the same seed gives the same parameters"""
     out: Path | None = None
-    """output directory (default: runs/ALGO-ENV); checkpoint.safetensors is written there
-    after every evaluation"""
+    """output directory (default: runs/ALGO-ENV); checkpoint.safetensors and agent.safetensors
+    are written there after every evaluation, so that pgax eval and compare read a run that
+    has not finished"""
     overwrite: bool = False
     """replace a finished run in --out (its checkpoint, results and TensorBoard events);
     without it such a run is refused"""

@@ -200,7 +200,9 @@ class MetricsCSV(Callback):
 
 class Checkpoint(Callback):
     """The training checkpoint (`checkpoint.safetensors` in a directory) after every
-    evaluation, written atomically: the runner's whole state and the history so far.
+    evaluation, written atomically: the runner's whole state and the history so far; and
+    beside it agent.safetensors, every run's agent so far, which `pgax eval` and
+    `pgax.load_agent` read while the run goes on or after it was killed.
 
     It runs after the stopping rules and before the user's callbacks, so that a callback
     that raises (or a Ctrl-C there) still finds this evaluation checkpointed; when a later
@@ -215,6 +217,7 @@ class Checkpoint(Callback):
     def on_evaluation(self, event: Evaluation) -> None:
         self.finished = event.stopping
         event.trainer.save_checkpoint(self.path, finished=self.finished)
+        event.trainer.save_agent(self.path.with_name("agent.safetensors"))
 
     def on_end(self, trainer) -> None:
         if trainer.stopping and not self.finished and trainer.history.eval_steps:

@@ -111,6 +111,21 @@ class Trainer:
         save_training_state(path, self.runner.state_arrays(), self.history.arrays(),
                             {"identity": self.identity, "progress": progress})
 
+    def save_agent(self, path) -> None:
+        """Every run's agent as it is now, in the agent.safetensors form `Run.save` writes: a
+        run that has not finished (or was killed) can be loaded (`pgax.load_agent`) and
+        evaluated (`pgax eval`) at its last evaluation."""
+        import dataclasses
+
+        from pgax.io.checkpoint import save_agent_state
+
+        agent = self.runner.agent
+        save_agent_state(path, self.runner.agent_states(), {
+            "algo": self.identity["algo"], "env": self.runner.env_name,
+            "runs": self.runner.runs, "config": self.identity["config"],
+            "action_spec": dataclasses.asdict(agent.action_spec),
+            "observation_shape": list(agent.observation_shape)})
+
     def resume(self, path, extended_from: Schedule | None = None) -> None:
         """Carry on from the checkpoint at `path`; CheckpointError if another run wrote it.
         Checked before anything is compiled, so a wrong checkpoint is refused at once.
