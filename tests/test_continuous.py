@@ -131,10 +131,17 @@ def test_cacla_rejects_nothing_it_can_use_and_names_a_bad_optimizer():
 @pytest.mark.learning
 def test_cacla_reaches_the_flag_of_mountain_car_continuous():
     # Never reaching the flag scores at most 0 (the zero action) and a uniformly random
-    # policy about −33; reaching it is worth +100 minus the fuel.
-    run = train("cacla", "MountainCarContinuous-v0", 600_000, seeds=2, progress=False,
+    # policy about −33; reaching it is worth +100 minus the fuel. Whether a seed's
+    # exploration finds the flag is luck: two seeds, held to a mean above 50, passed on one
+    # CPU and failed on another (2026-12-25, AVX2: both seeds near 0 in the suite's
+    # configuration, 93.9 and −99.6 with the same two devices outside it). Of 8 seeds, 6
+    # reached it (93.6-94.1; the others 11.4 and −0.2). So: at least 3 of 12, which a run
+    # that finds the flag six times in ten misses about once in 300, and which a policy that
+    # never finds it cannot pass.
+    run = train("cacla", "MountainCarContinuous-v0", 600_000, seeds=12, progress=False,
                 evals=1, normalize_observations=True)
-    assert run.eval_return_mean > 50
+    reached = sum(r > 50 for r in run.eval_return_per_seed)
+    assert reached >= 3, run.eval_return_per_seed
 
 
 @pytest.mark.parametrize("algo, std, bounds", [
