@@ -67,14 +67,15 @@ def test_trpo_on_atari_takes_openai_baselines_settings_on_the_shared_torso():
 
 
 def test_a2c_on_atari_takes_the_zoos_settings_with_tensorflows_rmsprop():
-    # rl-baselines3-zoo hyperparams/a2c.yml, atari: 16 envs, ent_coef 0.01, vf_coef 0.25,
-    # RMSpropTFLike(eps=1e-5), and A2C's defaults (5 steps, 7e-4, λ 1, raw advantages).
+    # rl-baselines3-zoo hyperparams/a2c.yml, atari: 16 envs, ent_coef 0.01, vf_coef 0.25
+    # (on SB3's mean((G − v)²): pgax's 0.5 on its ½ mean((G − v)²)), RMSpropTFLike(eps=1e-5),
+    # and A2C's defaults (5 steps, 7e-4, λ 1, raw advantages).
     config = pgax.agents.make_config("a2c", **presets.overrides_for("ALE/Pong-v5", "a2c", None,
                                                                     {}))
     assert (config.num_envs, config.rollout_length, config.learning_rate, config.anneal_lr,
             config.entropy_coef, config.value_coef, config.gae_lambda,
             config.normalize_advantages, config.max_grad_norm) == (16, 5, 7e-4, False, 0.01,
-                                                                   0.25, 1.0, False, 0.5)
+                                                                   0.5, 1.0, False, 0.5)
     assert config.optimizer == "rmsprop_tf"
 
 

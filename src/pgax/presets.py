@@ -34,10 +34,11 @@ with preset "none".
 
 Other algorithms take the family's environment-side settings (normalisation, torso, entropy)
 and keep their own optimisation defaults, except A2C on Atari (16 envs × 5 steps,
-TensorFlow-style RMSprop 7e-4, value coefficient 0.25; Mnih et al. 2016, SB3 zoo) and TRPO
-and A2C on MuJoCo (the SB3 zoo's: TRPO 2 envs × 1024 steps, δ 0.01, 25 conjugate-gradient
-iterations, damping 0.1, the critic by 20 passes of Adam 1e-3; A2C 4 envs × 8 steps, RMSprop
-9.6e-4 annealed, λ 0.9, value coefficient 0.4, raw advantages, σ starting at e^-2).
+TensorFlow-style RMSprop 7e-4, the zoo's value weight 0.25 on SB3's loss; Mnih et al. 2016,
+SB3 zoo) and TRPO and A2C on MuJoCo (the SB3 zoo's: TRPO 2 envs × 1024 steps, δ 0.01, 25
+conjugate-gradient iterations, damping 0.1, the critic by 20 passes of Adam 1e-3; A2C 4 envs
+× 8 steps, RMSprop 9.6e-4 annealed, λ 0.9, value coefficient 0.4, raw advantages, σ starting
+at e^-2).
 
 An algorithm whose rollouts must hold whole episodes (Monte-Carlo returns: REINFORCE) gets
 rollouts as long as the environment's time limit wherever its own are shorter and the user set
@@ -81,9 +82,12 @@ _ALGORITHM = {
                        "value_coef": 0.5, "max_grad_norm": 0.5},
     # The zoo's Atari A2C runs Stable-Baselines3's RMSpropTFLike (TensorFlow's RMSProp, as in
     # OpenAI Baselines' A2C): its mean square starts at 1, so the first few hundred updates
-    # are far smaller than PyTorch-style RMSProp's (pgax.agents.sgd.optimizer).
+    # are far smaller than PyTorch-style RMSProp's (pgax.agents.sgd.optimizer). Its vf_coef
+    # 0.25 weighs SB3's value loss mean((G − v)²), which has no ½: pgax's ½ mean((G − v)²)
+    # takes 0.5 for the same critic gradient, which on the shared torso sets how much the
+    # critic moves the features the policy reads.
     ("atari", "a2c"): {"num_envs": 16, "rollout_length": 5, "optimizer": "rmsprop_tf",
-                       "learning_rate": 7e-4, "entropy_coef": 0.01, "value_coef": 0.25},
+                       "learning_rate": 7e-4, "entropy_coef": 0.01, "value_coef": 0.5},
     ("minatar", "ppo"): {"num_envs": 64, "rollout_length": 64, "epochs": 4,
                          "minibatches": 8, "learning_rate": 5e-3, "entropy_coef": 0.01,
                          "shared_torso": True},
