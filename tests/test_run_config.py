@@ -110,3 +110,40 @@ def test_a_results_file_given_as_the_config_names_the_config_beside_it(tmp_path)
         '{"algo": "ppo", "env": "CartPole-v1", "config": {}, "eval_curve": {}, "train_s": 1}')
     with pytest.raises(ConfigError, match=r"a run's results, not its config; give .*config\.yaml"):
         parse_train(["--config", str(tmp_path / "results.json")])
+
+
+def test_a_killed_run_resumes_from_its_own_directory(tmp_path):
+    # config.yaml is written at the first evaluation, so `--from DIR --resume` carries on a
+    # run that died before Run.save; its first evaluation is kept.
+    import signal
+    import time
+
+    command = [str(Path(sys.executable).with_name("pgax")), "train", "a2c", "--steps",
+               "2000000", "--evals", "200", "--seeds", "1", "--learning-rate", "1e-3",
+               "--out", "run", "--no-progress", "--no-tensorboard"]
+    learner = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE)
+    config = tmp_path / "run" / "config.yaml"
+    while not config.exists():
+        assert learner.poll() is None, learner.stderr.read().decode()[-2000:]
+        time.sleep(0.05)
+    learner.send_signal(signal.SIGKILL)
+    learner.wait()
+    assert not (tmp_path / "run" / "results.json").exists()
+    described = yaml.safe_load(config.read_text())
+    assert (described["steps"], described["evals"], described["config"]["learning_rate"]) == \
+        (2_000_000, 200, 1e-3)
+    from pgax.io.checkpoint import load_training_state
+
+    _, saved, _ = load_training_state(tmp_path / "run" / "checkpoint.safetensors", {}, {})
+    resumed = _pgax("train", "--from", "run", "--out", "run", "--resume", "--steps", "20000",
+                    "--evals", "2", "--no-progress", cwd=tmp_path)
+    # A different --steps and --evals is another run, refused in one sentence...
+    assert resumed.returncode == 2 and "Traceback" not in resumed.stderr
+    resumed = _pgax("train", "--from", "run", "--out", "run", "--resume", "--stop-at-return",
+                    "0", "--no-progress", cwd=tmp_path)
+    # ...and the same run (stopping at its next evaluation) carries on from the checkpoint.
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    results = yaml.safe_load((tmp_path / "run" / "results.json").read_text())
+    assert results["eval_curve"]["return_per_run"][0] == saved["eval_returns"][0].mean(
+        axis=-1).tolist()

@@ -252,7 +252,7 @@ def run_train(algo: str, options) -> dict:
     from rich.table import Table
 
     from pgax.api import train
-    from pgax.training import MetricsCSV
+    from pgax.training import MetricsCSV, RunConfigFile
 
     out = train_out(algo, options)
     extra = {}
@@ -260,14 +260,18 @@ def run_train(algo: str, options) -> dict:
         extra["reference_params"] = _reference_params(options.reference)
     if getattr(options, "actors", None) is not None or getattr(options, "address", None):
         extra.update(actors=options.actors, address=options.address)
-    callbacks = [MetricsCSV(out / "metrics.csv")]
+    from pgax.training.results import describe_run
+
+    described = describe_run(
+        algo, options.config, env=options.env, steps=options.steps, seeds=seeds_of(options),
+        seed=options.seed, evals=options.evals, eval_episodes=options.eval_episodes,
+        greedy_eval=options.greedy_eval, stop_at_return=options.stop_at_return,
+        vectorization=options.vectorization,
+        **{k: v for k, v in extra.items() if k in ("actors", "address") and v is not None})
+    callbacks = [MetricsCSV(out / "metrics.csv"), RunConfigFile(out / "config.yaml", described)]
     if options.wandb:
         from pgax.training import WandB
-        from pgax.training.results import describe_run
 
-        described = describe_run(algo, options.config, env=options.env, steps=options.steps,
-                                 seeds=seeds_of(options), seed=options.seed,
-                                 evals=options.evals, eval_episodes=options.eval_episodes)
         callbacks.append(WandB(options.wandb_project, out.name, described, out))
     run = train(algo, options.env, options.steps, seeds_of(options), seed=options.seed,
                 evals=options.evals, eval_episodes=options.eval_episodes,

@@ -14,6 +14,7 @@ from pgax.training.callbacks import (
     MetricsCSV,
     OnEval,
     ProgressBar,
+    RunConfigFile,
     StopAtReturn,
     TensorBoard,
     WandB,
@@ -23,5 +24,5 @@ from pgax.training.schedule import Schedule, schedule
 from pgax.training.trainer import History, Trainer
 
 __all__ = ["Callback", "Checkpoint", "Evaluation", "History", "MetricsCSV", "OnEval",
-           "ProgressBar", "Run", "Schedule", "StopAtReturn", "TensorBoard", "Trainer", "WandB",
-           "schedule"]
+           "ProgressBar", "Run", "RunConfigFile", "Schedule", "StopAtReturn", "TensorBoard",
+           "Trainer", "WandB", "schedule"]

@@ -198,6 +198,23 @@ class MetricsCSV(Callback):
                           event.trainer.schedule.steps_per_iteration)
 
 
+class RunConfigFile(Callback):
+    """config.yaml (a `describe_run` description) at the first evaluation; `Run.save`
+    rewrites it at the end. A run killed before its end can then be resumed with `pgax train
+    --from RUN_DIR --out RUN_DIR --resume`; it is written only once training has begun, after
+    every refusal, so that it replaces nothing a user had."""
+
+    def __init__(self, path, described: dict):
+        self.path, self.described, self.written = Path(path), described, False
+
+    def on_evaluation(self, event: Evaluation) -> None:
+        from pgax.training.results import write_run_config
+
+        if not self.written:
+            write_run_config(self.path, self.described)
+            self.written = True
+
+
 class Checkpoint(Callback):
     """The training checkpoint (`checkpoint.safetensors` in a directory) after every
     evaluation, written atomically: the runner's whole state and the history so far; and
