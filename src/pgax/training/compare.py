@@ -93,6 +93,7 @@ def results_in_progress(checkpoint) -> dict:
     run that has not finished (still training, stopped or killed): its evaluations so far,
     with `in_progress` (evaluations done, evaluations planned)."""
     from pgax.io.checkpoint import load_training_state
+    from pgax.training.results import run_settings
 
     _, history, description = load_training_state(checkpoint, {}, {})
     identity = description["identity"]
@@ -100,13 +101,11 @@ def results_in_progress(checkpoint) -> dict:
         raise ConfigError(f"{checkpoint} holds no evaluation yet; compare the run after its "
                           "first evaluation.")
     per_run = np.asarray(history["eval_returns"], np.float64).mean(axis=-1)  # [evals, runs]
-    seeds, sweep = int(identity["seeds"]), identity.get("sweep") or {}
     return {"algo": identity["algo"], "env": identity["env"],
             "eval_curve": {"steps": [int(x) for x in history["eval_steps"]],
                            "return_per_run": per_run.tolist()},
-            "run_settings": [{"run": r, "seed_index": r % seeds,
-                              "sweep": {k: v[r // seeds] for k, v in sweep.items()}}
-                             for r in range(per_run.shape[1])],
+            "run_settings": run_settings(per_run.shape[1], int(identity["seeds"]),
+                                         identity.get("sweep")),
             "in_progress": None if description["progress"].get("finished") else
             (per_run.shape[0], int(identity["evals"]))}
 

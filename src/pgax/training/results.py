@@ -72,12 +72,8 @@ class Run:
         return float(np.std(self.eval_return_per_seed))
 
     def run_settings(self) -> list[dict]:
-        """What each run (each entry of eval_return_per_seed) had: its seed index and its
-        sweep values. Runs are sweep point-major: run r is seed r mod seeds of point
-        r // seeds."""
-        return [{"run": r, "seed_index": r % self.seeds,
-                 "sweep": {name: values[r // self.seeds] for name, values in self.sweep.items()}}
-                for r in range(self.runs)]
+        """What each run (each entry of eval_return_per_seed) had (`run_settings`)."""
+        return run_settings(self.runs, self.seeds, self.sweep)
 
     def summary(self) -> dict:
         return {
@@ -129,6 +125,14 @@ class Run:
                           self.config.steps_per_iteration)
         learning_curve(self, out / "learning_curve.png")
         return out
+
+
+def run_settings(runs: int, seeds: int, sweep: dict) -> list[dict]:
+    """Each run's seed index and sweep values. Runs are sweep point-major: run r is seed
+    r mod seeds of point r // seeds."""
+    return [{"run": r, "seed_index": r % seeds,
+             "sweep": {name: values[r // seeds] for name, values in (sweep or {}).items()}}
+            for r in range(runs)]
 
 
 def write_metrics_csv(path, metrics: dict, steps_per_iteration: int) -> None:
