@@ -50,8 +50,10 @@ def test_solve_short_corridor_reaches_the_closed_form_optimum(tmp_path):
         (["experiment", "gradient-bandit", "--runs", "1"], "runs"),
     ],
 )
-def test_bad_input_exits_2_with_one_message_and_no_traceback(args, message):
-    done = _pgax(*args)
+def test_bad_input_exits_2_with_one_message_and_no_traceback(args, message, tmp_path):
+    # In an empty directory: a finished run in the default runs/ALGO-ENV (the README's main
+    # job leaves one in the checkout) is refused first, before the input is checked.
+    done = _pgax(*args, cwd=tmp_path)
     assert done.returncode == 2
     assert message in done.stderr + done.stdout
     assert "Traceback" not in done.stderr
