@@ -465,6 +465,37 @@ def test_impala_bootstraps_from_the_learners_critic_not_the_one_that_acted(env, 
     assert np.max(np.abs(np.asarray(acted[1]) - np.asarray(found[1]))) > 1e-2
 
 
+@pytest.mark.parametrize(("env", "length"), [("gymnasium:CartPole-v1", 48),
+                                             ("gymnasium:Pendulum-v1", 60)])
+def test_a_stale_a3c_worker_acts_and_bootstraps_with_the_parameters_it_differentiates(env,
+                                                                                       length):
+    # A3C with staleness k acts and differentiates at θ' (k updates old), and its n-step
+    # returns bootstrap from v_θ'. On the host, the NumPy actor acted with θ, the current
+    # parameters, and the batch's v(S_{t+1}) were θ's.
+    host = make_host_runner(env, make_config("a3c", num_envs=4, rollout_length=length,
+                                             staleness=2))
+    state = host.init(jax.random.PRNGKey(0), 10)
+    current = host.agent.init(jax.random.PRNGKey(7), 10).params
+    state.agent = state.agent._replace(params=current)  # θ ≠ θ' (the ring's)
+    worker = host.agent.acting_params(state.agent)
+    for _ in range(4):  # the Pendulum rollout of 60 steps is cut mid-way
+        data, _ = host.rollout(state)
+    _, batch = jax.jit(host.batch)(state.agent, data)
+    expected = jax.jit(host.agent.model.next_values)(worker, batch)
+    used = ~np.asarray(batch.terminated)  # a terminal step's v(S_{t+1}) is multiplied by 0
+    np.testing.assert_allclose(np.asarray(batch.next_values)[used], np.asarray(expected)[used],
+                               rtol=1e-5, atol=1e-5)
+    outputs, values = jax.jit(host.agent.policy_outputs)(
+        worker, batch.observations.reshape((-1, *host.agent.observation_shape)))
+    np.testing.assert_allclose(batch.values.reshape(-1), values, rtol=1e-5, atol=1e-5)
+    acted = log_prob(host.agent.action_spec, outputs,
+                     batch.actions.reshape((outputs.shape[0], *batch.actions.shape[2:])))
+    np.testing.assert_allclose(batch.log_probs.reshape(-1), acted, rtol=1e-4, atol=1e-4)
+    # and θ's critic is far enough from θ''s for the test to see which one was used
+    other = jax.jit(host.agent.model.next_values)(current, batch)
+    assert np.max(np.abs(np.asarray(other) - np.asarray(expected))) > 1e-2
+
+
 def test_unrolled_update_equals_the_looped_one():
     compiled, _ = make_runner("ppo", "CartPole-v1", num_envs=4, rollout_length=16, epochs=2,
                               minibatches=2)

@@ -317,9 +317,15 @@ class ActorCriticAgent(abc.ABC):
     def minibatch_outputs(self, params, minibatch):
         return self.model.minibatch_outputs(params, minibatch)
 
+    def acting_params(self, state: AgentState):
+        """The parameters the agent acts with, whose π_old and v_old a rollout records (hook:
+        the current ones; LaggedActing's are some updates older)."""
+        return state.params
+
     def act_step(self, state: AgentState, carry, observations, starts, noise):
         """(carry', (A, ln π(A|S), v(S), head output)) for one step of a batch of episodes."""
-        carry, (outputs, values) = self.step_outputs(state.params, carry, observations, starts)
+        carry, (outputs, values) = self.step_outputs(self.acting_params(state), carry,
+                                                     observations, starts)
         return carry, self.sample_actions(outputs, values, noise)
 
     def act(self, state: AgentState, observations, noise):

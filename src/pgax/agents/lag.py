@@ -65,11 +65,6 @@ class LaggedActing:
         """The parameters the agent acts with: k updates old, or the current ones."""
         return oldest(state.own) if self.lag else state.params
 
-    def act_step(self, state, carry, observations, starts, noise):
-        carry, (outputs, values) = self.step_outputs(self.acting_params(state), carry,
-                                                     observations, starts)
-        return carry, self.sample_actions(outputs, values, noise)
-
     def remember(self, state, params):
         """`state` with `params` (those an update started from) in place of the oldest set."""
         return state._replace(own=push(state.own, params)) if self.lag else state

@@ -75,7 +75,9 @@ class NumpyPolicy:
     def __init__(self, agent: ActorCriticAgent, agent_state: AgentState):
         config, self.spec = agent.config, agent.action_spec
         self.distribution = distribution_for(self.spec)
-        actor = describe_mlp_actor(config.network, self.spec, agent_state.params)
+        # The acting parameters: an agent that simulates lag (IMPALA's policy_lag, A3C's
+        # staleness) acts with older ones than it updates.
+        actor = describe_mlp_actor(config.network, self.spec, agent.acting_params(agent_state))
         self.layers = actor.layers
         self.activation = _NUMPY_ACTIVATIONS[actor.activation]
         self.head = actor.head
@@ -285,7 +287,7 @@ class HostRunner:
             # π_old and v_old of the parameters that acted, for the whole rollout at once.
             lead = data.rewards.shape
             flat = observations.reshape((-1, *agent.observation_shape))
-            outputs, values = agent.policy_outputs(agent_state.params, flat)
+            outputs, values = agent.policy_outputs(agent.acting_params(agent_state), flat)
             outputs = outputs.reshape((*lead, -1))
             values = values.reshape(lead)
             log_probs = distribution_for(agent.action_spec).log_prob(outputs, actions)
@@ -301,9 +303,11 @@ class HostRunner:
                       next_observations, outputs, starts=data.starts, carries=data.carries,
                       initial_carry=data.initial_carry, valid=data.valid)
         # The rollout acted with these parameters and these observation statistics, so its
-        # values are the critic's, and most of v(S_{t+1}) is already in them.
-        batch = batch._replace(next_values=agent.model.rollout_next_values(agent_state.params,
-                                                                           batch))
+        # values are their critic's, and most of v(S_{t+1}) is already in them. (A lagged
+        # agent's acting parameters are older than agent_state.params: A3C's worker
+        # bootstraps from its own v_θ'.)
+        batch = batch._replace(next_values=agent.model.rollout_next_values(
+            agent.acting_params(agent_state), batch))
         return agent_state, batch
 
     def _update_step(self, agent_state: AgentState, data: RolloutData, key):
