@@ -14,10 +14,15 @@ import pgax.process
 # suite's own compilation cache is set below.
 pgax.process.configure(compilation_cache=False)
 
-# A second run of the suite reuses compiled programs instead of compiling them again.
+# A second run of the suite reuses compiled programs instead of compiling them again. Every
+# program is cached, however quick (as pgax.process.configure does): compiling is about two
+# thirds of the suite's time, tests build the same programs in new closures, and the two
+# workers build many of the same ones; a threshold of 0.5 s took a fresh 135-test slice 247 s
+# on 2 cores against 207 s with none (2026-12-25).
 _CACHE = Path(os.environ.get("PGAX_TEST_JAX_CACHE", Path(__file__).parent.parent / ".jax_cache"))
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 settings.register_profile("pgax", deadline=None, max_examples=15, derandomize=True)
 settings.load_profile("pgax")

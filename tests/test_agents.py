@@ -316,14 +316,6 @@ def test_gaussian_heads_for_box_actions_and_their_log_probability():
 
 
 @pytest.mark.learning
-def test_ppo_solves_cartpole_with_its_defaults():
-    # A random policy balances CartPole for about 22 steps; 475 is "solved". No flags: the
-    # PPO defaults under CartPole-v1's preset.
-    run = train("ppo", "CartPole-v1", 300_000, seeds=2, progress=False, evals=2)
-    assert run.eval_return_mean >= 475
-
-
-@pytest.mark.learning
 def test_a2c_and_reinforce_improve_on_cartpole():
     a2c = train("a2c", "CartPole-v1", 100_000, seeds=2, progress=False, evals=2)
     reinforce = train("reinforce", "CartPole-v1", 150_000, seeds=2, progress=False, evals=2)
@@ -716,17 +708,6 @@ def test_trpo_refuses_a_fisher_subsample_larger_than_its_batch():
         agents.make_config("trpo", fisher_subsample=0)
     with pytest.raises(ConfigError, match="entropy_coef"):
         agents.make_config("trpo", entropy_coef=-0.1)
-
-
-@pytest.mark.learning
-def test_trpo_solves_cartpole():
-    # TRPO's defaults solve CartPole and then, like PPO's, may dip: 7 of 48 seeds ended below
-    # 475 (lowest 289). CartPole's TRPO preset (20 critic epochs) ended at 500 on all of 96
-    # (2026-12-24, an AMD CPU; benchmarks/preset_seeds.py). Random: ~22.
-    run = train("trpo", "CartPole-v1", 300_000, seeds=2, progress=False, evals=4,
-                eval_episodes=8)
-    per_evaluation = run.eval_returns.mean(axis=-1)  # [evaluations, seeds]
-    assert min(run.eval_return_per_seed) >= 475, per_evaluation
 
 
 @pytest.mark.learning

@@ -184,6 +184,8 @@ def test_every_shipped_preset_has_a_documented_return_and_a_learning_test():
 @pytest.mark.parametrize("env, algo", SHIPPED, ids=[f"{a}-{e}" for e, a in SHIPPED])
 def test_no_flags_reach_the_documented_return(env, algo):
     # What `pgax train ALGO --env ID` runs with no other flag: 3 seeds, the preset's steps.
+    # It is also the suite's test that PPO, A2C and TRPO solve CartPole (the README's main
+    # job) and that a recurrent PPO (LSTM) and A2C (GRU) do the memory chain.
     # On Breakout-MinAtar one seed: three took 186 s against 66 s alone here (a CNN on one
     # core; 400 s each in a loaded CI run). The three-seed figures are benchmarks/presets.py's
     # (BENCHMARKS.md); this seed (split from key 0 alone) ended at 24.1 with PPO and 17.6 with

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pgax import agents
+from pgax import agents, presets
 from pgax.agents import Minibatch, make_agent
 from pgax.api import make_runner, train
 from pgax.nets.networks import ActionSpec
@@ -100,20 +100,15 @@ def test_rollouts_carry_the_state_across_their_boundary_and_flag_episode_starts(
     np.testing.assert_array_equal(np.asarray(first.starts), np.isclose(times, 1.0))
 
 
-def test_a_memoryless_policy_cannot_do_the_memory_chain_and_a_recurrent_one_can():
-    # Any policy of the current observation alone earns 0 in expectation (envs.memory).
-    settings = dict(seeds=2, progress=False, evals=1, num_envs=16)
-    lstm_ppo = train("ppo", "MemoryChain", 50_000, core="lstm", core_size=64, rollout_length=32,
-                     **settings)
-    # A2C: one rollout per 10-step episode, so each update sees whole episodes.
-    gru_a2c = train("a2c", "MemoryChain", 60_000, core="gru", core_size=64, rollout_length=10,
-                    optimizer="adam", learning_rate=1e-3, gae_lambda=0.95, **settings)
-    # core="none" named: MemoryChain's own preset gives PPO an LSTM.
+def test_a_memoryless_policy_cannot_do_the_memory_chain():
+    # Any policy of the current observation alone earns 0 in expectation (envs.memory). The
+    # recurrent side is MemoryChain's presets' learning test (test_environment_presets.py:
+    # LSTM PPO and GRU A2C, three seeds each at >= 0.9), whose settings this run shares but
+    # for its core. core="none" named: MemoryChain's own preset gives PPO an LSTM.
     memoryless = train("ppo", "MemoryChain", 50_000, rollout_length=32, core="none",
-                       **settings)
-    assert lstm_ppo.eval_return_mean >= 0.9
-    assert gru_a2c.eval_return_mean >= 0.9
+                       seeds=2, progress=False, evals=1, num_envs=16)
     assert abs(memoryless.eval_return_mean) <= 0.6  # 32 greedy episodes: SE ≈ 0.18
+    assert presets.overrides_for("MemoryChain", "ppo", None, {})["core"] == "lstm"
 
 
 @pytest.mark.parametrize("sequence_length", [None, 4])

@@ -72,12 +72,13 @@ class NumpyPolicy:
     scale): the logits and no scale for softmaxes, (μ, σ) for Gaussians.
     """
 
-    def __init__(self, agent: ActorCriticAgent, agent_state: AgentState):
+    def __init__(self, agent: ActorCriticAgent, agent_state: AgentState, params=None):
+        """π of `params` (default `agent_state.params`) with `agent_state`'s observation
+        statistics."""
         config, self.spec = agent.config, agent.action_spec
         self.distribution = distribution_for(self.spec)
-        # The acting parameters: an agent that simulates lag (IMPALA's policy_lag, A3C's
-        # staleness) acts with older ones than it updates.
-        actor = describe_mlp_actor(config.network, self.spec, agent.acting_params(agent_state))
+        actor = describe_mlp_actor(config.network, self.spec,
+                                   agent_state.params if params is None else params)
         self.layers = actor.layers
         self.activation = _NUMPY_ACTIVATIONS[actor.activation]
         self.head = actor.head
@@ -197,10 +198,13 @@ class HostRunner:
             return jnp.asarray(raw)
         return normalize(agent_state.observation_stats, raw)
 
-    def _act_step(self, agent_state, carry, raw, starts, noise):
-        """The jitted act of agents NumPy does not evaluate: (carry', A, ln π, v, head out)."""
-        carry, (actions, log_probs, values, outputs) = self.agent.act_step(
-            agent_state, carry, self._observe(agent_state, raw), starts, noise)
+    def _act_step(self, agent_state, params, carry, raw, starts, noise):
+        """The jitted act of agents NumPy does not evaluate, with `params` (a rollout's are the
+        agent's acting parameters, an evaluation's the current ones): (carry', A, ln π, v,
+        head out)."""
+        carry, (outputs, values) = self.agent.step_outputs(
+            params, carry, self._observe(agent_state, raw), starts)
+        actions, log_probs, values, outputs = self.agent.sample_actions(outputs, values, noise)
         return carry, actions, log_probs, values, outputs
 
     def _noise(self, rng: np.random.Generator, shape):
@@ -227,7 +231,10 @@ class HostRunner:
         noise = self._noise(state.rng, (steps, count))
         recurrent = self.agent.recurrent
         starts_buffer = np.empty((steps, count), bool) if recurrent else None
-        policy = NumpyPolicy(self.agent, state.agent) if self.numpy_actor else None
+        # An agent that simulates lag (IMPALA's policy_lag, A3C's staleness) acts with older
+        # parameters than it updates.
+        acting = self.agent.acting_params(state.agent)
+        policy = NumpyPolicy(self.agent, state.agent, acting) if self.numpy_actor else None
         acted, initial_carry = [], state.carry
         gamma = float(config.gamma)
         raw, carry, starts, disc = state.observations, state.carry, state.starts, \
@@ -238,7 +245,8 @@ class HostRunner:
             if policy is not None:
                 action = policy.sample(raw, noise[t])
             else:
-                carry, action, *outputs = self._act(state.agent, carry, raw, starts, noise[t])
+                carry, action, *outputs = self._act(state.agent, acting, carry, raw, starts,
+                                                 noise[t])
                 acted.append((outputs, carry))
                 action = np.asarray(action)
             if recurrent:
@@ -354,8 +362,9 @@ class HostRunner:
                 action = (policy.greedy(raw) if greedy
                           else policy.sample(raw, self._noise(rng, (count,))))
             else:
-                carry, action, _, _, outputs = self._act(agent_state, carry, raw, starts,
-                                                         self._noise(rng, (count,)))
+                carry, action, _, _, outputs = self._act(
+                    agent_state, agent_state.params, carry, raw, starts,
+                    self._noise(rng, (count,)))
                 action = np.asarray(distribution_for(spec).greedy(outputs) if greedy else action)
             step = envs.step(self.action_map(action))
             running += np.where(np.isnan(returns), step.rewards, 0.0)
