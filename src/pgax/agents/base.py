@@ -322,10 +322,11 @@ class ActorCriticAgent(abc.ABC):
         the current ones; LaggedActing's are some updates older)."""
         return state.params
 
-    def act_step(self, state: AgentState, carry, observations, starts, noise):
-        """(carry', (A, ln π(A|S), v(S), head output)) for one step of a batch of episodes."""
-        carry, (outputs, values) = self.step_outputs(self.acting_params(state), carry,
-                                                     observations, starts)
+    def act_step(self, state: AgentState, carry, observations, starts, noise, params=None):
+        """(carry', (A, ln π(A|S), v(S), head output)) for one step of a batch of episodes,
+        with `params` (default: the acting parameters)."""
+        params = self.acting_params(state) if params is None else params
+        carry, (outputs, values) = self.step_outputs(params, carry, observations, starts)
         return carry, self.sample_actions(outputs, values, noise)
 
     def act(self, state: AgentState, observations, noise):

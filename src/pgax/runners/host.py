@@ -202,9 +202,8 @@ class HostRunner:
         """The jitted act of agents NumPy does not evaluate, with `params` (a rollout's are the
         agent's acting parameters, an evaluation's the current ones): (carry', A, ln π, v,
         head out)."""
-        carry, (outputs, values) = self.agent.step_outputs(
-            params, carry, self._observe(agent_state, raw), starts)
-        actions, log_probs, values, outputs = self.agent.sample_actions(outputs, values, noise)
+        carry, (actions, log_probs, values, outputs) = self.agent.act_step(
+            agent_state, carry, self._observe(agent_state, raw), starts, noise, params)
         return carry, actions, log_probs, values, outputs
 
     def _noise(self, rng: np.random.Generator, shape):
