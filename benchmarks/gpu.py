@@ -78,7 +78,8 @@ def check_cartpole_program(seeds: int) -> dict:
     plan = schedule(16 * 128 * 2, 1, config.num_envs * config.rollout_length)
     training = training_runner("CartPole-v1", config, plan, seeds=seeds, seed=0, sweep={},
                                eval_episodes=2, greedy_eval=True)
-    lowered = jax.jit(training._chunk_function).lower(training.state, training.eval_keys)
+    lowered = jax.jit(training._chunk_function).lower(training.state, training.eval_keys,
+                                                      training._chunk_lengths)
     ties = host_ties(lowered.as_text())
     return {"seeds": seeds, "host_ties": ties, "ok": not ties}
 

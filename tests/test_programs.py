@@ -82,6 +82,27 @@ def test_a_second_run_of_a_configuration_reuses_its_programs_and_matches(fresh_p
     assert not np.array_equal(other.metrics["policy_loss"], first.metrics["policy_loss"])
 
 
+def test_a_run_of_another_length_or_evaluation_count_reuses_the_programs(fresh_programs,
+                                                                         monkeypatch):
+    traced = []
+    export_flat = programs.export_flat
+    monkeypatch.setattr(programs, "export_flat",
+                        lambda fn, *a, **k: traced.append(fn) or export_flat(fn, *a, **k))
+    pgax.train("ppo", "CartPole-v1", **TINY)  # 16 iterations in chunks of 8
+    longer = dict(TINY, steps=6144, evals=3)  # 48 iterations in chunks of 16
+    reused = pgax.train("ppo", "CartPole-v1", **longer)
+    assert len(traced) == 2 and len(programs._programs) == 1  # neither traced again
+    assert reused.metrics["policy_loss"].shape == (48, 2) and len(reused.eval_steps) == 3
+    # The step size anneals over this run's 48 iterations, not the first run's 16.
+    updates = 48 * TINY["epochs"] * TINY["minibatches"]
+    np.testing.assert_array_equal(reused.final_state.agent.hyper["total_updates"], updates)
+
+    programs.clear()  # traced for this length alone, the run is the same
+    monkeypatch.setattr(programs, "directory", lambda: fresh_programs / "cold")
+    _same_run(reused, pgax.train("ppo", "CartPole-v1", **longer))
+    assert len(traced) == 4
+
+
 def test_a_fresh_process_loads_the_programs_from_disk_instead_of_tracing(fresh_programs,
                                                                          monkeypatch):
     first = pgax.train("ppo", "CartPole-v1", **TINY)

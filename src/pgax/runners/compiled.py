@@ -239,6 +239,20 @@ class CompiledRunner:
         return jax.lax.scan(lambda state, _: self.iteration(state), state, None,
                             length=iterations)
 
+    def run_for(self, state: RunnerState, count, capacity: int):
+        """`count` iterations (traced, at most the static `capacity`) as one lax.while_loop:
+        (state, metrics), each metric [capacity, ...] with iteration i's in row i and zeros
+        after row count − 1. One program then serves every chunk length up to `capacity`."""
+        shapes = jax.eval_shape(self.iteration, state)[1]
+        rows = jax.tree.map(lambda s: jnp.zeros((capacity, *s.shape), s.dtype), shapes)
+
+        def body(i, carry):
+            state, rows = carry
+            state, metrics = self.iteration(state)
+            return state, jax.tree.map(lambda row, m: row.at[i].set(m), rows, metrics)
+
+        return jax.lax.fori_loop(0, count, body, (state, rows))
+
     def evaluate(self, agent_state: AgentState, key, episodes: int, greedy: bool = True,
                  max_steps: int | None = None, lengths: bool = False):
         """Undiscounted returns of `episodes` fresh episodes, acting greedily by default
@@ -336,6 +350,13 @@ def check_fits(params, template, name: str) -> None:
             "environment.")
 
 
+def chunk_capacity(chunk: int, smallest: int = 64) -> int:
+    """The static number of iterations a compiled chunk program has room for: `smallest`, or
+    the power of two at or above `chunk` where that is more. Programs are shared by every
+    chunk length up to it; its cost is a metrics buffer of that many rows, a few kilobytes."""
+    return max(smallest, 1 << max(0, chunk - 1).bit_length())
+
+
 def _compiled_or_none(build):
     """build(), or None where jax.export cannot serialise the program or the saved one does
     not compile here; pgax's own errors (a config refused while tracing) propagate."""
@@ -350,13 +371,14 @@ def _compiled_or_none(build):
 
 
 class IteratedChunk:
-    """`chunk` calls of a compiled iteration and then a compiled evaluation, with the
-    interface of the one-program chunk (`lower(...).compile()`, then call)."""
+    """A chunk's length (`counts`, one per lane) of calls of a compiled iteration and then a
+    compiled evaluation, with the interface of the one-program chunk (`lower(...).compile()`,
+    then call); its metrics have just that many rows."""
 
-    def __init__(self, iteration, evaluate, chunk: int):
-        self.iteration, self.evaluate, self.chunk = iteration, evaluate, chunk
+    def __init__(self, iteration, evaluate):
+        self.iteration, self.evaluate = iteration, evaluate
 
-    def lower(self, state, eval_keys):
+    def lower(self, state, eval_keys, counts):
         self.iteration = self.iteration.lower(state).compile()
         self.evaluate = self.evaluate.lower(state, eval_keys).compile()
         return self
@@ -364,9 +386,9 @@ class IteratedChunk:
     def compile(self):
         return self
 
-    def __call__(self, state, eval_keys):
+    def __call__(self, state, eval_keys, counts):
         metrics = []
-        for _ in range(self.chunk):
+        for _ in range(int(np.asarray(counts).flat[0])):
             state, iteration_metrics = self.iteration(state)
             metrics.append(iteration_metrics)
         returns = self.evaluate(state, eval_keys)
@@ -416,17 +438,22 @@ class CompiledTraining:
             # folds each device's index into its environments' keys.
             hyper = {name: np.repeat(values, split) for name, values in hyper.items()}
 
-        def init(keys, hyper):
+        def init(keys, hyper, iterations):
             # lax.map, not vmap: a vmapped orthogonal initialiser becomes a batched LAPACK
             # QR, whose parallel batch map deadlocked in jaxlib 0.10 when the runs were
             # spread over several CPU devices (seen with 8 seeds on 2 devices).
-            return jax.lax.map(lambda kh: runner.init(kh[0], iterations, kh[1]), (keys, hyper))
+            return jax.lax.map(lambda args: runner.init(args[0], args[2], args[1]),
+                               (keys, hyper, iterations))
 
         def evaluate(state, eval_key):
             return runner.evaluate(state.agent, eval_key, eval_episodes, greedy=greedy_eval)
 
-        def train_chunk(state, eval_key):
-            state, metrics = runner.run(state, schedule.chunk)
+        # One program for every chunk length up to the capacity (and every run length): the
+        # length is an argument, so changing --steps or --evals compiles nothing new.
+        capacity = chunk_capacity(schedule.chunk)
+
+        def train_chunk(state, eval_key, count):
+            state, metrics = runner.run_for(state, count, capacity)
             return state, metrics, evaluate(state, eval_key)
 
         def train_iteration(state):
@@ -440,46 +467,46 @@ class CompiledTraining:
         hyper = {name: devices.pad_runs(values, lanes) for name, values in hyper.items()}
         self.sharding = sharding = devices.run_sharding(lanes)
 
-        def over_runs(fn, inputs: int):
+        def over_runs(fn, inputs: int, shared: int = 0):
             if split > 1:
                 fn = data_parallel.traced_over(fn, "runs")
-            return devices.over_device_runs(fn, lanes, sharding, inputs)
+            return devices.over_device_runs(fn, lanes, sharding, inputs, shared)
 
         if split > 1:  # each device initialises its own share, knowing its index
-            init = over_runs(lambda key, hyper: runner.init(key, iterations, hyper), 2)
+            init = over_runs(lambda key, hyper, iterations: runner.init(key, iterations, hyper),
+                             3, shared=1)
 
         # Everything the compiled programs depend on; inputs (keys, swept values, the
         # parameters given) are arguments, so they may differ between runs that share them.
         self.program_key = programs.program_key(
             "compiled", runner.agent, runner.env, runner.env_params, env_name,
-            schedule.chunk, iterations, eval_episodes, greedy_eval, lanes,
+            capacity, eval_episodes, greedy_eval, lanes,
             None if sharding is None else [d.id for d in sharding.mesh.devices.flat],
             sorted(hyper), reference_params is not None, split)
         known = programs.lookup(self.program_key)
         self._exportable = runner.config.network.torso == "mlp" and self.program_key is not None
         # The chunk as a function (MLP torsos), before jit: what is exported and inspected.
-        self._chunk_function = over_runs(train_chunk, 2)
+        self._chunk_function = over_runs(train_chunk, 3, shared=1)
         if known is not None:
             compiled_init, self.step_chunk = known
         else:
             compiled_init = None
             if runner.config.network.torso == "mlp":
                 self.step_chunk = jax.jit(self._chunk_function, donate_argnums=0,
-                                          **devices.jit_kwargs(sharding, 2))
+                                          **devices.jit_kwargs(sharding, 3))
             else:
                 options = compiler_options(runner.config.network)
                 self.step_chunk = IteratedChunk(
                     jax.jit(over_runs(train_iteration, 1), donate_argnums=0,
                             compiler_options=options, **devices.jit_kwargs(sharding, 1)),
                     jax.jit(over_runs(evaluate, 2), compiler_options=options,
-                            **devices.jit_kwargs(sharding, 2)),
-                    schedule.chunk)
+                            **devices.jit_kwargs(sharding, 2)))
         # The starting point (initial state and evaluation keys) of this seed and these swept
         # values, kept on disk beside the programs: a fresh process with a warm cache then
         # loads neither the key program nor the initialisation program (nor traces the
         # latter to learn the state's structure), about 0.4 s of its start.
         start_name = "start-" + hashlib.sha256(repr(programs.describe(
-            (seed, seeds, points, schedule.chunks, hyper))).encode()).hexdigest()[:16]
+            (seed, seeds, points, schedule.chunks, iterations, hyper))).encode()).hexdigest()[:16]
         # Within a process the initialisation program is at hand and runs in milliseconds,
         # so the file is read only where that program would have to be loaded.
         read_start = self._exportable and compiled_init is None
@@ -493,11 +520,13 @@ class CompiledTraining:
             keys, eval_keys, self._eval_key_table = run_keys(
                 host_key(seed), host_key(seed + 1), seeds, points, split, lanes,
                 schedule.chunks)
+            per_lane = np.full(lanes, iterations, np.int32)  # the run's length, for annealing
             if sharding is not None:
-                keys, hyper, eval_keys = jax.device_put((keys, hyper, eval_keys), sharding)
+                keys, hyper, eval_keys, per_lane = jax.device_put(
+                    (keys, hyper, eval_keys, per_lane), sharding)
             if compiled_init is None:
-                compiled_init = self._init_program(init, keys, hyper)
-            state = compiled_init(keys, hyper)
+                compiled_init = self._init_program(init, keys, hyper, per_lane)
+            state = compiled_init(keys, hyper, per_lane)
             kept = programs.path_of(self.program_key, start_name, ".arrays")
             # Written when it was read and missing or damaged, or never seen in this process.
             if read_start or (self._exportable and kept is not None and not kept.exists()):
@@ -507,6 +536,8 @@ class CompiledTraining:
             programs.store(self.program_key, (compiled_init, self.step_chunk))
         self._compiled_init = compiled_init
         self.eval_keys = eval_keys
+        lengths = np.full(lanes, schedule.chunk, np.int32)  # one per lane; every lane's the same
+        self._chunk_lengths = lengths if sharding is None else jax.device_put(lengths, sharding)
         start = initial_params if initial_params is not None else reference_params
         if start is not None or reference_params is not None:
             agent_state = state.agent
@@ -524,7 +555,7 @@ class CompiledTraining:
         self.untimed_seconds = 0.0  # evaluation runs inside the chunk program, so it is timed
         self._compiled = known is not None
 
-    def _init_program(self, init, keys, hyper):
+    def _init_program(self, init, keys, hyper, iterations):
         """The compiled initialisation: from the disk cache, else exported and saved there,
         else (a program jax.export cannot serialise) compiled as it is."""
         sharding = self.sharding
@@ -532,22 +563,24 @@ class CompiledTraining:
         if self._exportable:
             saved = programs.load(self.program_key, "init")
             if saved is not None:
-                out_tree = jax.tree.structure(jax.eval_shape(init_jit, keys, hyper))
+                out_tree = jax.tree.structure(jax.eval_shape(init_jit, keys, hyper, iterations))
                 program = _compiled_or_none(lambda: programs.compile_exported(
-                    saved[0], (keys, hyper), out_tree))
+                    saved[0], (keys, hyper, iterations), out_tree))
                 if program is not None:
                     return program
 
             def export():
-                exported, out_tree = programs.export_flat(init, (keys, hyper), sharding)
-                program = programs.compile_exported(exported, (keys, hyper), out_tree)
+                exported, out_tree = programs.export_flat(init, (keys, hyper, iterations),
+                                                          sharding)
+                program = programs.compile_exported(exported, (keys, hyper, iterations),
+                                                    out_tree)
                 programs.save(self.program_key, "init", exported, {})
                 return program
 
             program = _compiled_or_none(export)
             if program is not None:
                 return program
-        return init_jit.lower(keys, hyper).compile()
+        return init_jit.lower(keys, hyper, iterations).compile()
 
     def _compile_chunk_meanwhile(self, init, key, lanes: int, hyper) -> None:
         """Start exporting and compiling the chunk on another thread while this one derives the
@@ -555,17 +588,18 @@ class CompiledTraining:
         and in a fresh process with an empty cache these compilations are most of the time
         before training (CartPole PPO's time to solve, cold: 4.0–4.3 s → 3.9 s,
         BENCHMARKS.md). The chunk is traced for the initial state's shapes (`jax.eval_shape`
-        of `init` on keys like `key`, one per lane); `compile` collects it, and compiles in
-        this thread instead if anything failed."""
+        of `init` on keys like `key`, one per lane, and a run length); `compile` collects it,
+        and compiles in this thread instead if anything failed."""
         if not self._exportable:
             return
         from concurrent.futures import ThreadPoolExecutor
 
         keys = jax.ShapeDtypeStruct((lanes, *np.shape(key)), np.asarray(key).dtype)
+        counts = jax.ShapeDtypeStruct((lanes,), np.int32)  # a run's length, a chunk's too
 
         def chunk():
-            state = jax.eval_shape(init, keys, hyper)
-            return self._chunk_program((state, keys))  # evaluation keys: one per lane too
+            state = jax.eval_shape(init, keys, hyper, counts)
+            return self._chunk_program((state, keys, counts))  # evaluation keys: one per lane
 
         pool = ThreadPoolExecutor(1, thread_name_prefix="pgax-compile")
         self._chunk_compiling = pool.submit(chunk)
@@ -574,8 +608,8 @@ class CompiledTraining:
     def _chunk_program(self, args=None):
         """The compiled chunk from the disk cache, or exported and saved there; None where
         jax.export cannot serialise it. `args`: what it is compiled for (default: the runner's
-        state and evaluation keys; shapes alone will do)."""
-        args = (self.state, self.eval_keys) if args is None else args
+        state, evaluation keys and chunk lengths; shapes alone will do)."""
+        args = (self.state, self.eval_keys, self._chunk_lengths) if args is None else args
         # Compiled for shapes, shardings and dtypes alone, whether from the state itself or its
         # shapes on the other thread, so that XLA's cache key is the same either way.
         args = jax.tree.map(lambda x: jax.ShapeDtypeStruct(
@@ -618,7 +652,8 @@ class CompiledTraining:
                     self._chunk_program() if self._exportable else None)
             except Exception:  # on the thread: traced again here, where an error reaches the user
                 program = self._chunk_program()
-            self.step_chunk = program or self.step_chunk.lower(self.state, self.eval_keys).compile()
+            self.step_chunk = program or self.step_chunk.lower(
+                self.state, self.eval_keys, self._chunk_lengths).compile()
             self.compile_seconds += time.perf_counter() - began
             self._compiled = True
             programs.store(self.program_key, (self._compiled_init, self.step_chunk))
@@ -627,9 +662,10 @@ class CompiledTraining:
         keys_now = self._eval_key_table[index]
         if self.sharding is not None:
             keys_now = jax.device_put(keys_now, self.sharding)
-        self.state, metrics, returns = self.step_chunk(self.state, keys_now)
-        runs = self.runs
-        metrics = {k: np.asarray(v).T[:, :runs] for k, v in metrics.items()}  # [chunk, runs]
+        self.state, metrics, returns = self.step_chunk(self.state, keys_now, self._chunk_lengths)
+        runs, chunk = self.runs, self.schedule.chunk
+        # [chunk, runs]: the program's rows past the chunk's length are unused
+        metrics = {k: np.asarray(v).T[:chunk, :runs] for k, v in metrics.items()}
         self._check_environment(metrics.pop("environment_fault"), index)
         return metrics, np.asarray(returns)[:runs]
 

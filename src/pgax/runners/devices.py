@@ -74,42 +74,58 @@ def run_sharding(runs: int):
     return NamedSharding(Mesh(np.array(devices[:count]), ("runs",)), PartitionSpec("runs"))
 
 
-def over_runs(fn, runs: int):
+def over_runs(fn, runs: int, shared: int = 0):
     """`fn` over a leading axis of runs: vmapped, or for a single run applied to it unbatched.
 
     A vmapped network whose parameters differ per run multiplies by batched dot products,
     which XLA's CPU backend runs far slower than plain ones when the matrices are small: a
     recurrent PPO's loop over time trained at 3.8k steps/s vmapped over one run, 9.6k unbatched.
+
+    The last `shared` arguments hold one value per run that is the same in every run (such as
+    a chunk's length); `fn` gets the first run's, unbatched, so that a loop bounded by it stays
+    one loop instead of a vmapped one with a predicate per run. They are arrays over the runs
+    like the rest so that a program's every argument is split over the devices alike.
     """
+    def split(arguments):
+        cut = len(arguments) - shared
+        return arguments[:cut], tuple(x[0] for x in arguments[cut:])
+
     if runs > 1:
-        return jax.vmap(fn)
+        def batched(*arguments):
+            mapped, common = split(arguments)
+            return jax.vmap(lambda *each: fn(*each, *common))(*mapped)
+
+        return batched if shared else jax.vmap(fn)
 
     def single(*arguments):
-        outputs = fn(*jax.tree.map(lambda x: x[0], arguments))
+        mapped, common = split(arguments)
+        outputs = fn(*jax.tree.map(lambda x: x[0], mapped), *common)
         return jax.tree.map(lambda x: jnp.expand_dims(x, 0), outputs)
 
     return single
 
 
-def over_device_runs(fn, runs: int, sharding, inputs: int):
+def over_device_runs(fn, runs: int, sharding, inputs: int, shared: int = 0):
     """`fn` over a leading axis of runs split over `sharding`'s devices: each device applies
     `over_runs` to its own block, so with one run per device it runs that run unbatched.
 
     Left to jit, a vmapped program over 2 runs on 2 devices is partitioned as one batched
     program, with the batched dots and convolutions `over_runs` avoids: 2 seeds of CartPole
-    PPO trained at 1.5× one seed's steps/s, and of MinAtar PPO at 1.0×."""
+    PPO trained at 1.5× one seed's steps/s, and of MinAtar PPO at 1.0×. `shared`: as for
+    `over_runs`."""
     if sharding is None:
-        return over_runs(fn, runs)
+        return over_runs(fn, runs, shared)
     from jax.sharding import PartitionSpec
 
     mesh = sharding.mesh
     specs = dict(mesh=mesh, in_specs=(PartitionSpec("runs"),) * inputs,
                  out_specs=PartitionSpec("runs"))
     if hasattr(jax, "shard_map"):  # JAX ≥ 0.7
-        return jax.shard_map(over_runs(fn, runs // mesh.size), check_vma=False, **specs)
+        return jax.shard_map(over_runs(fn, runs // mesh.size, shared), check_vma=False,
+                             **specs)
     from jax.experimental.shard_map import shard_map
 
-    return shard_map(over_runs(fn, runs // mesh.size), check_rep=False, **specs)
+    return shard_map(over_runs(fn, runs // mesh.size, shared), check_rep=False, **specs)
 
 
 def jit_kwargs(sharding, inputs: int) -> dict:
