@@ -21,6 +21,10 @@ pgax.process.configure(compilation_cache=False)
 # on 2 cores against 207 s with none (2026-12-25).
 _CACHE = Path(os.environ.get("PGAX_TEST_JAX_CACHE", Path(__file__).parent.parent / ".jax_cache"))
 jax.config.update("jax_compilation_cache_dir", str(_CACHE))
+# The pgax processes tests start use it too (pgax.process.configure reads PGAX_CACHE_DIR), so
+# they share the suite's programs and leave the user's ~/.cache/pgax alone; a test that needs
+# a cache of its own sets one.
+os.environ.setdefault("PGAX_CACHE_DIR", str(_CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 

@@ -3,6 +3,7 @@ before timing — that the compiled loop needs nothing from the host — can fai
 
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -40,7 +41,8 @@ def test_host_ties_are_found_where_they_are_and_not_in_ppos_program():
 def test_gpu_sh_quick_writes_one_result_per_case(tmp_path):
     done = subprocess.run(["bash", str(ROOT / "benchmarks" / "gpu.sh"), "--quick", "--out",
                            str(tmp_path)], capture_output=True, text=True, timeout=900,
-                          env={"PYTHON": sys.executable, "PATH": "/usr/bin:/bin"})
+                          env={"PYTHON": sys.executable, "PATH": "/usr/bin:/bin",
+                               "PGAX_CACHE_DIR": os.environ["PGAX_CACHE_DIR"]})
     assert done.returncode == 0, done.stderr[-3000:]
     cases = ["cartpole-ppo-1", "cartpole-ppo-8", "cartpole-ppo-64", "cartpole-ppo-512",
              "breakout-minatar-ppo-256", "pong-envpool-ppo"]
